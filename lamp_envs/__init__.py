@@ -1,0 +1,32 @@
+"""lamp_envs: fast, headless pybullet Franka Panda envs for language reward modulated pretraining.
+
+Importing the package registers every env id in :data:`ENV_IDS` with Gymnasium.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from lamp_envs.tasks import TASKS, WaypointExpert
+
+MAX_EPISODE_STEPS = 150
+
+ENV_IDS: tuple[str, ...] = tuple(task.env_id for task in TASKS.values())
+TASK_OF_ENV_ID: dict[str, str] = {task.env_id: name for name, task in TASKS.items()}
+
+for _env_id, _task in TASK_OF_ENV_ID.items():
+    if _env_id not in gymnasium.registry:
+        gymnasium.register(
+            _env_id,
+            entry_point="lamp_envs.env:LampEnv",
+            max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs={"task": _task},
+        )
+
+
+def make_expert(env: gymnasium.Env) -> WaypointExpert:
+    """The scripted expert of any lamp env, wrapped or not: ``policy(obs) -> action``."""
+    return WaypointExpert(env)
+
+
+__all__ = ["ENV_IDS", "MAX_EPISODE_STEPS", "TASKS", "TASK_OF_ENV_ID", "make_expert"]
