@@ -15,7 +15,9 @@ from lamp_envs.sim import Simulator
 from lamp_envs.tasks import TASKS, Task
 
 REWARD_TYPES = ("shaped", "sparse")
-STATE_SIZE = 10
+# Bounds of the 10-D proprio: gripper open, tip xyz, tip quaternion, finger joints.
+STATE_LOW = np.array([0, -1.5, -1.5, -1.5, -1, -1, -1, -1, -0.01, -0.01], np.float32)
+STATE_HIGH = np.array([1, 1.5, 1.5, 1.5, 1, 1, 1, 1, 0.05, 0.05], np.float32)
 
 
 class LampEnv(gym.Env):
@@ -66,7 +68,7 @@ class LampEnv(gym.Env):
             {
                 "image_front": image,
                 "image_wrist": image,
-                "state": spaces.Box(-np.inf, np.inf, (STATE_SIZE,), np.float32),
+                "state": spaces.Box(STATE_LOW, STATE_HIGH, dtype=np.float32),
             }
         )
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
@@ -79,6 +81,8 @@ class LampEnv(gym.Env):
         super().reset(seed=seed)
         self.episode_index += 1
         self._succeeded = False
+        self.task.remove_episode_bodies()
+        self.sim.forget_contacts(keep=(self.robot.body, *self.room.bodies()))
         self.robot.reset()
         self.task.reset(self.np_random)
         self.sim.settle(30)

@@ -9,10 +9,8 @@ Everything is a pure function of its seeds so that the bank and the environments
 in every subprocess of a vector env. pybullet's ``loadTexture`` needs a file, so textures are
 written lazily as PNGs into a cache folder.
 
-Note for building textured surfaces: in pybullet's TinyRenderer a ``GEOM_BOX`` visual maps each
-face to a fixed quarter-by-quarter cell of the texture (a cube-net atlas), whatever the box
-extents, so a texture looks cropped and stretched on it. :func:`box_mesh` builds a box with
-explicit UVs in metres instead; pass it to ``createVisualShape(GEOM_MESH, ...)``.
+Textured surfaces need UVs in metres (:func:`lamp_envs.sim.box_mesh`): TinyRenderer maps a
+``GEOM_BOX`` face to a fixed cell of the texture whatever the box's size.
 """
 
 from __future__ import annotations
@@ -82,7 +80,7 @@ def _smooth_noise(rng: np.random.Generator, size: int, cells: tuple[float, float
     for axis, n in enumerate(cells):
         t = (np.arange(size, dtype=np.float32) + 0.5) * np.float32(n / size)
         i = t.astype(int)
-        f = t - i
+        f = t - np.floor(t)
         f = f * f * (3.0 - 2.0 * f)
         shape = (-1, 1) if axis == 0 else (1, -1)
         lo, hi = np.take(out, i, axis=axis), np.take(out, i + 1, axis=axis)
@@ -130,7 +128,7 @@ def _stripes_texture(rng: np.random.Generator, x: np.ndarray, y: np.ndarray) -> 
     colours = np.array(_palette(rng, int(rng.integers(2, 5))))
     widths = rng.uniform(0.3, 1.0, len(colours))
     edges = np.cumsum(widths) / widths.sum()
-    phase = (u * rng.integers(2, 14)) % 1.0
+    phase = (u * int(rng.integers(2, 14))) % 1.0
     band = np.searchsorted(edges, phase, side="right").clip(max=len(colours) - 1)
     img = colours[band]
     if rng.random() < 0.4:  # soft stripes: blend towards a sinusoid
@@ -143,7 +141,7 @@ def _checker_texture(rng: np.random.Generator, x: np.ndarray, y: np.ndarray) -> 
     """Checkerboard floors: cell count, rotation and contrast vary."""
     size = x.shape[0]
     u, v = _rotate(x, y, rng.choice([0.0, 0.0, np.pi / 4, rng.uniform(0, np.pi)]))
-    cells = rng.integers(2, 12)
+    cells = int(rng.integers(2, 12))
     parity = (np.floor(u * cells) + np.floor(v * cells)) % 2
     c0, c1 = _palette(rng, 2)
     if rng.random() < 0.5:  # classic high-contrast light/dark checker
@@ -160,12 +158,13 @@ def _tiles_texture(rng: np.random.Generator, x: np.ndarray, y: np.ndarray) -> np
     rows = int(rng.integers(3, 12))
     cols = rows if rng.random() < 0.5 else max(1, rows // 2)  # square tiles or bricks
     row = np.floor(y * rows)
-    xs = x * cols + (row % 2) * rng.choice([0.0, 0.5])
+    xs = x * cols + (row % 2) * float(rng.choice([0.0, 0.5]))
     col = np.floor(xs)
     grout_width = rng.uniform(0.03, 0.1)
-    grout = ((xs % 1.0) < grout_width * rows / cols) | ((y * rows % 1.0) < grout_width)
+    grout = ((xs % 1.0) < grout_width * cols / rows) | ((y * rows % 1.0) < grout_width)
     base = _colour(rng)
-    tint = rng.uniform(0.75, 1.15, (rows + 1, cols + 2))[row.astype(int), col.astype(int)]
+    tint = rng.uniform(0.75, 1.15, (rows + 1, cols + 2)).astype(np.float32)
+    tint = tint[row.astype(int), col.astype(int)]
     mottle = 0.9 + 0.2 * _fractal_noise(rng, size, 6, octaves=3)
     img = base * (tint * mottle)[..., None]
     img[grout] = _colour(rng, sat=(0.0, 0.15), val=(0.2, 0.9))
@@ -178,8 +177,8 @@ def _wood_texture(rng: np.random.Generator, x: np.ndarray, y: np.ndarray) -> np.
     if rng.random() < 0.5:
         x, y = y, x  # grain vertical or horizontal
     planks = int(rng.choice([1, 1, 2, 3, 4, 6]))
-    plank = np.floor(y * planks)
-    offset = rng.uniform(0, 10, planks + 1)[plank.astype(int)]
+    plank = np.floor(y * planks).astype(int)
+    offset = rng.uniform(0, 10, planks + 1).astype(np.float32)[plank]
     warp = _fractal_noise(rng, size, 2, octaves=3, aspect=4.0)
     rings = (rng.uniform(5, 18) * y + rng.uniform(0.5, 2.0) * warp + offset) % 1.0
     rings = rings ** rng.uniform(2, 5)  # thin dark late-wood, wide light early-wood
@@ -189,7 +188,7 @@ def _wood_texture(rng: np.random.Generator, x: np.ndarray, y: np.ndarray) -> np.
         light = _colour(rng, sat=(0.0, 0.25), val=(0.6, 0.95))
     dark = light * rng.uniform(0.4, 0.7)
     img = _mix(np.clip(0.75 * rings + 0.35 * streaks, 0, 1), light, dark)
-    img *= rng.uniform(0.85, 1.1, planks + 1)[plank.astype(int)][..., None]
+    img *= rng.uniform(0.85, 1.1, planks + 1).astype(np.float32)[plank][..., None]
     if planks > 1:  # dark seams between planks
         img[(y * planks % 1.0) < 0.012 * planks] *= 0.4
     return img * _grain(rng, size, 0.05)
@@ -202,13 +201,14 @@ def _gradient_texture(rng: np.random.Generator, x: np.ndarray, y: np.ndarray) ->
         t, _ = _rotate(x - 0.5, y - 0.5, rng.uniform(0, 2 * np.pi))
         t = t + 0.5
     else:
-        cx, cy = rng.uniform(0, 1, 2)
+        cx, cy = rng.uniform(0, 1), rng.uniform(0, 1)
         t = np.hypot(x - cx, y - cy) / rng.uniform(0.5, 1.2)
     t = np.clip(t + 0.15 * (_fractal_noise(rng, size, 3, octaves=3) - 0.5), 0, 1)
     stops = np.array(_palette(rng, int(rng.integers(2, 4))))
     pos = t * (len(stops) - 1)
     i = np.minimum(pos.astype(int), len(stops) - 2)
-    img = stops[i] + (pos - i)[..., None] * (stops[i + 1] - stops[i])
+    frac = pos - i.astype(np.float32)
+    img = stops[i] + frac[..., None] * (stops[i + 1] - stops[i])
     return img * _grain(rng, size, 0.06)
 
 
@@ -275,12 +275,17 @@ def _image_files(image_dir: str | os.PathLike) -> list[Path]:
                          f"extension ({accepted})")
     for path in files:  # Image.open only parses the header: cheap even for large folders
         try:
-            with Image.open(path) as im:
-                im.size  # noqa: B018
+            Image.open(path).close()
         except (OSError, UnidentifiedImageError) as err:
             raise ValueError(f"texture folder {folder}: cannot read image {path.name} "
                              f"(accepted extensions: {accepted}): {err}") from err
     return files
+
+
+def _remove_own_dir(folder: str, owner_pid: int) -> None:
+    """Delete a bank's private folder, but not from a forked child that inherited the bank."""
+    if os.getpid() == owner_pid:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 class TextureBank:
@@ -289,9 +294,9 @@ class TextureBank:
 
     Textures are generated and written to PNG on first use, so construction is cheap. Without
     `cache_dir`, PNGs go to a private temporary folder removed when the bank is garbage
-    collected or the process exits. With a shared `cache_dir`, file names are hashes of the
-    pixels and files are written atomically, so concurrent processes never see partial files
-    and never disagree about contents.
+    collected or the process exits (a forked child never deletes it; an unpickled copy gets its
+    own). With a shared `cache_dir`, file names are hashes of the pixels and files are written
+    atomically, so concurrent processes never see partial files nor disagree about contents.
     """
 
     def __init__(
@@ -312,13 +317,28 @@ class TextureBank:
         self.image_files: list[Path] = [] if image_dir is None else _image_files(image_dir)
         if len(self) == 0:
             raise ValueError("the texture bank is empty: set n_procedural > 0 or an image_dir")
+        self._owns_cache = cache_dir is None
+        self._init_cache(cache_dir)
+
+    def _init_cache(self, cache_dir: str | os.PathLike | None) -> None:
         if cache_dir is None:
             cache_dir = tempfile.mkdtemp(prefix="lamp_textures_")
-            weakref.finalize(self, shutil.rmtree, cache_dir, ignore_errors=True)
+            weakref.finalize(self, _remove_own_dir, cache_dir, os.getpid())
         self.cache_dir = Path(cache_dir).expanduser()
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         self._images: dict[int, np.ndarray] = {}
         self._paths: dict[int, str] = {}
+
+    def __getstate__(self) -> dict:
+        # Sent to a subprocess: drop the caches, and the private folder, which the parent deletes.
+        state = self.__dict__ | {"_images": {}, "_paths": {}}
+        if self._owns_cache:
+            state["cache_dir"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._init_cache(state["cache_dir"])
 
     def __len__(self) -> int:
         return self.n_procedural + len(self.image_files)
@@ -441,35 +461,3 @@ class LookSampler:
 
 # Per face: outward normal and u direction; v = normal x u, so that (u, v, normal) is right-handed:
 # seen from outside, u points right and v up (v = +z on vertical faces, so images stand upright).
-_BOX_FACES = (
-    ((0, 0, 1), (1, 0, 0)),
-    ((0, 0, -1), (1, 0, 0)),
-    ((1, 0, 0), (0, 1, 0)),
-    ((-1, 0, 0), (0, -1, 0)),
-    ((0, 1, 0), (-1, 0, 0)),
-    ((0, -1, 0), (1, 0, 0)),
-)
-
-
-def box_mesh(
-    half_extents: tuple[float, float, float], texture_size: float = 0.5
-) -> dict[str, list]:
-    """Keyword arguments (vertices, indices, uvs, normals) for
-    ``createVisualShape(GEOM_MESH, **box_mesh(...))``: a box whose UVs are in units of
-    `texture_size` metres, so one texture tile spans that many metres on every face and repeats
-    (TinyRenderer wraps UVs), unlike ``GEOM_BOX``'s fixed atlas mapping."""
-    half = np.asarray(half_extents, dtype=float)
-    if texture_size <= 0 or half.shape != (3,) or (half <= 0).any():
-        raise ValueError("half_extents must be 3 positive numbers and texture_size positive")
-    vertices, indices, uvs, normals = [], [], [], []
-    for normal, u_dir in _BOX_FACES:
-        n, u = np.array(normal, float), np.array(u_dir, float)
-        v = np.cross(n, u)
-        hu, hv = abs(u @ half), abs(v @ half)
-        start = len(vertices)
-        for du, dv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):  # counter-clockwise from outside
-            vertices.append((n * half + du * hu * u + dv * hv * v).tolist())
-            uvs.append([(du + 1) * hu / texture_size, (dv + 1) * hv / texture_size])
-            normals.append(list(normal))
-        indices += [start, start + 1, start + 2, start, start + 2, start + 3]
-    return {"vertices": vertices, "indices": indices, "uvs": uvs, "normals": normals}

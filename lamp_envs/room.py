@@ -42,6 +42,9 @@ class Room:
             for half, centre in placements
         ]
 
+    def bodies(self) -> list[int]:
+        return [body for bodies in self.surfaces().values() for body in bodies]
+
     def surfaces(self) -> dict[str, list[int]]:
         return {"table": [self.table], "walls": self.walls, "floor": [self.floor]}
 

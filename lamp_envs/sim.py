@@ -8,13 +8,64 @@ why the robot and objects are low-poly.
 
 from __future__ import annotations
 
+import functools
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
 Vec3 = tuple[float, float, float]
+
+
+_BOX_FACES = (
+    ((0, 0, 1), (1, 0, 0)),
+    ((0, 0, -1), (1, 0, 0)),
+    ((1, 0, 0), (0, 1, 0)),
+    ((-1, 0, 0), (0, -1, 0)),
+    ((0, 1, 0), (-1, 0, 0)),
+    ((0, -1, 0), (1, 0, 0)),
+)
+
+
+def box_mesh(
+    half_extents: tuple[float, float, float], texture_size: float = 0.5
+) -> dict[str, list]:
+    """Keyword arguments (vertices, indices, uvs, normals) for
+    ``createVisualShape(GEOM_MESH, **box_mesh(...))``: a box whose UVs are in units of
+    `texture_size` metres, so one texture tile spans that many metres on every face and repeats
+    (TinyRenderer wraps UVs), unlike ``GEOM_BOX``'s fixed atlas mapping."""
+    half = np.asarray(half_extents, dtype=float)
+    if texture_size <= 0 or half.shape != (3,) or (half <= 0).any():
+        raise ValueError("half_extents must be 3 positive numbers and texture_size positive")
+    vertices, indices, uvs, normals = [], [], [], []
+    for normal, u_dir in _BOX_FACES:
+        n, u = np.array(normal, float), np.array(u_dir, float)
+        v = np.cross(n, u)
+        hu, hv = abs(u @ half), abs(v @ half)
+        start = len(vertices)
+        for du, dv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):  # counter-clockwise from outside
+            vertices.append((n * half + du * hu * u + dv * hv * v).tolist())
+            uvs.append([(du + 1) * hu / texture_size, (dv + 1) * hv / texture_size])
+            normals.append(list(normal))
+        indices += [start, start + 1, start + 2, start, start + 2, start + 3]
+    return {"vertices": vertices, "indices": indices, "uvs": uvs, "normals": normals}
+
+
+class BulletClient:
+    """pybullet's module API bound to one physics client (every call gets ``physicsClientId``).
+
+    Like ``pybullet_utils.bullet_client`` without its connect options, which print to stdout.
+    """
+
+    def __init__(self) -> None:
+        self._client = pybullet.connect(pybullet.DIRECT)
+
+    def __getattr__(self, name: str):
+        attribute = getattr(pybullet, name)
+        if inspect.isbuiltin(attribute):
+            return functools.partial(attribute, physicsClientId=self._client)
+        return attribute
 
 
 @dataclass(frozen=True)
@@ -35,7 +86,7 @@ class Simulator:
     """A pybullet client with the few operations the robot, the room and the tasks need."""
 
     def __init__(self, timestep: float = 0.002, substeps: int = 20, shadows: bool = False):
-        self.bullet = BulletClient(connection_mode=pybullet.DIRECT)
+        self.bullet = BulletClient()
         self.timestep = timestep
         self.substeps = substeps
         self.shadows = shadows
@@ -85,7 +136,11 @@ class Simulator:
         visual_geometry = dict(geometry)
         if "height" in visual_geometry:
             visual_geometry["length"] = visual_geometry.pop("height")
+        if shape == pybullet.GEOM_BOX:
+            # A mesh with UVs in metres: image textures tile instead of stretching per face.
+            shape, visual_geometry = pybullet.GEOM_MESH, box_mesh(visual_geometry["halfExtents"])
         visual = self.bullet.createVisualShape(shape, rgbaColor=rgba, **visual_geometry)
+        shape = pybullet.GEOM_BOX if "halfExtents" in geometry else shape
         collision = self.bullet.createCollisionShape(shape, **geometry) if collide else -1
         body = self.bullet.createMultiBody(
             baseMass=mass,
@@ -122,6 +177,22 @@ class Simulator:
         """Teleport a body and zero its velocity."""
         self.bullet.resetBasePositionAndOrientation(body, position, orientation)
         self.bullet.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    def forget_contacts(self, keep: tuple[int, ...] = ()) -> None:
+        """Drop pybullet's cached contacts of every body not in ``keep``.
+
+        Contact manifolds survive teleports and warm-start the solver, so without this an episode
+        would depend on the episodes before it. Moving the bodies apart for one collision pass
+        frees their manifolds; they are then put back where they were.
+        """
+        bullet = self.bullet
+        bodies = [bullet.getBodyUniqueId(i) for i in range(bullet.getNumBodies())]
+        moved = {b: bullet.getBasePositionAndOrientation(b) for b in bodies if b not in keep}
+        for i, body in enumerate(moved):
+            bullet.resetBasePositionAndOrientation(body, (0.0, 0.0, 100.0 + 10.0 * i), (0, 0, 0, 1))
+        bullet.performCollisionDetection()
+        for body, (position, orientation) in moved.items():
+            self.set_pose(body, position, orientation)
 
     def in_contact(self, body_a: int, body_b: int, link_a: int | None = None) -> bool:
         if link_a is None:

@@ -72,6 +72,7 @@ class Task(ABC):
         self.sim = sim
         self.robot = robot
         self.room = room
+        self.episode_bodies: list[int] = []
         self.build()
 
     @abstractmethod
@@ -93,6 +94,16 @@ class Task(ABC):
     @abstractmethod
     def expert_plan(self) -> list[Waypoint]:
         """Waypoints of the scripted expert for the episode that was just reset."""
+
+    def remove_episode_bodies(self) -> None:
+        """Remove the bodies ``reset`` created and listed in ``episode_bodies``.
+
+        Most tasks create every body once in ``build``; the pretraining task's objects change
+        every episode.
+        """
+        for body in self.episode_bodies:
+            self.sim.bullet.removeBody(body)
+        self.episode_bodies.clear()
 
     def info(self) -> dict:
         """Task-specific entries of the step ``info``."""

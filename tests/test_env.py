@@ -1,0 +1,185 @@
+"""The Gymnasium contract of every registered env: checkers, seeding, bad input, vectorization."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lamp_envs
+from lamp_envs.env import LampEnv
+
+
+@pytest.fixture(scope="module")
+def reach():
+    env = gym.make("LampReachTarget-v0", render_mode="rgb_array")
+    yield env
+    env.close()
+
+
+def test_ids_registered_on_import():
+    assert len(lamp_envs.ENV_IDS) == len(set(lamp_envs.ENV_IDS))
+    assert "LampReachTarget-v0" in lamp_envs.ENV_IDS
+    for env_id in lamp_envs.ENV_IDS:
+        assert env_id in gym.registry
+        assert gym.registry[env_id].max_episode_steps == 150
+
+
+def test_make_with_module_prefix():
+    env = gym.make("lamp_envs:LampReachTarget-v0")
+    obs, _ = env.reset(seed=0)
+    assert set(obs) == {"image_front", "image_wrist", "state"}
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", lamp_envs.ENV_IDS)
+def test_gymnasium_and_sb3_checkers(env_id):
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    env = LampEnv(task=lamp_envs.TASK_OF_ENV_ID[env_id])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check(env, skip_render_check=True)
+    sb3_check(env, warn=True)
+    env.close()
+
+
+def test_observation_layout(reach):
+    obs, info = reach.reset(seed=1)
+    assert obs["image_front"].shape == (64, 64, 3) and obs["image_front"].dtype == np.uint8
+    assert obs["image_wrist"].shape == (64, 64, 3)
+    assert obs["state"].shape == (10,) and obs["state"].dtype == np.float32
+    assert obs["state"][0] == 1.0  # the gripper starts open
+    assert np.isclose(np.linalg.norm(obs["state"][4:8]), 1.0, atol=1e-4)  # a unit quaternion
+    assert info["is_success"] is False
+    frame = reach.render()
+    assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
+
+
+@pytest.mark.parametrize("size", [128, 224])
+def test_image_size_configurable(size):
+    env = gym.make("LampReachTarget-v0", image_size=size)
+    obs, _ = env.reset(seed=0)
+    assert obs["image_front"].shape == obs["image_wrist"].shape == (size, size, 3)
+    env.close()
+
+
+def _rollout(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    states, images = [obs["state"]], [obs["image_front"]]
+    for action in actions:
+        obs, *_ = env.step(action)
+        states.append(obs["state"])
+        images.append(obs["image_front"])
+    return np.array(states), np.array(images)
+
+
+def test_same_seed_same_rollout():
+    actions = np.random.default_rng(0).uniform(-1, 1, (30, 4))
+    a, b = gym.make("LampPickAndLift-v0"), gym.make("LampPickAndLift-v0")
+    states_a, images_a = _rollout(a, 3, actions)
+    states_b, images_b = _rollout(b, 3, actions)
+    np.testing.assert_array_equal(states_a, states_b)
+    np.testing.assert_array_equal(images_a, images_b)
+    _rollout(a, 4, actions)  # another episode in between changes nothing
+    states_c, _ = _rollout(a, 3, actions)
+    np.testing.assert_array_equal(states_a, states_c)
+    _, images_other = _rollout(b, 4, actions[:1])
+    assert not np.array_equal(images_a[:2], images_other)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_is_refused(reach, bad):
+    reach.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        reach.step(np.array([0.0, bad, 0.0, 1.0]))
+
+
+def test_wrong_action_shape_is_refused(reach):
+    reach.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        reach.unwrapped.step(np.zeros(3))
+
+
+def test_out_of_range_action_is_clipped():
+    big, clipped = gym.make("LampReachTarget-v0"), gym.make("LampReachTarget-v0")
+    big.reset(seed=2)
+    clipped.reset(seed=2)
+    obs_big, *_ = big.step(np.array([7.0, -3.0, 2.0, 5.0]))
+    obs_clipped, *_ = clipped.step(np.array([1.0, -1.0, 1.0, 1.0]))
+    np.testing.assert_array_equal(obs_big["state"], obs_clipped["state"])
+
+
+def test_tip_moves_at_most_max_delta_and_stays_in_workspace(reach):
+    env = reach.unwrapped
+    reach.reset(seed=0)
+    workspace = env.robot.workspace
+    previous = env.robot.tip_position()
+    for _ in range(40):
+        reach.step(np.array([1.0, 1.0, 1.0, 1.0]))
+        tip = env.robot.tip_position()
+        assert np.linalg.norm(tip - previous) <= np.sqrt(3) * 0.03 + 0.005
+        assert np.all(tip <= np.array(workspace.high) + 0.01)
+        previous = tip
+
+
+def test_gripper_command(reach):
+    reach.reset(seed=0)
+    for _ in range(8):
+        obs, *_ = reach.step(np.array([0.0, 0.0, 0.0, -1.0]))
+    assert obs["state"][0] == 0.0 and obs["state"][8:].max() < 0.005
+    for _ in range(8):
+        obs, *_ = reach.step(np.array([0.0, 0.0, 0.0, 1.0]))
+    assert obs["state"][0] == 1.0 and obs["state"][8:].min() > 0.035
+
+
+def test_bad_arguments_name_what_is_valid():
+    with pytest.raises(ValueError, match="reach_target"):
+        LampEnv(task="fly_to_the_moon")
+    with pytest.raises(ValueError, match="sparse"):
+        LampEnv(task="reach_target", reward_type="dense")
+    with pytest.raises(ValueError, match="rgb_array"):
+        LampEnv(task="reach_target", render_mode="human")
+
+
+def test_sparse_reward_is_latched_success():
+    env = gym.make("LampReachTarget-v0", reward_type="sparse")
+    expert = lamp_envs.make_expert(env)
+    obs, _ = env.reset(seed=0)
+    rewards, successes = [], []
+    for _ in range(60):
+        obs, reward, terminated, truncated, info = env.step(expert(obs))
+        rewards.append(reward)
+        successes.append(info["is_success"])
+        assert not terminated
+    assert set(rewards) <= {0.0, 1.0} and rewards[-1] == 1.0
+    first = successes.index(True)
+    assert all(successes[first:]) and rewards == [float(s) for s in successes]
+
+
+def test_time_limit_is_150_steps(reach):
+    reach.reset(seed=0)
+    for step in range(1, 151):
+        *_, terminated, truncated, _ = reach.step(np.zeros(4))
+        assert not terminated
+        assert truncated == (step == 150)
+
+
+def test_async_vector_env():
+    envs = gym.make_vec("LampReachTarget-v0", num_envs=2, vectorization_mode="async")
+    obs, _ = envs.reset(seed=[0, 1])
+    assert obs["image_front"].shape == (2, 64, 64, 3)
+    assert not np.array_equal(obs["image_front"][0], obs["image_front"][1])
+    obs, reward, *_ = envs.step(np.zeros((2, 4), np.float32))
+    assert reward.shape == (2,)
+    envs.close()
+
+
+def test_expert_works_through_wrappers():
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make("LampReachTarget-v0"))
+    expert = lamp_envs.make_expert(env)
+    obs, _ = env.reset(seed=5)
+    for _ in range(80):
+        obs, _, _, _, info = env.step(expert(obs))
+    assert info["is_success"]
