@@ -43,17 +43,31 @@ class Workspace:
         return np.clip(point, self.low, self.high)
 
 
+VISUAL_MESHES = os.path.join(os.path.dirname(__file__), "assets", "panda")
+
+
+def _lowpoly_visual(match: re.Match) -> str:
+    name = os.path.basename(match.group(1))
+    return f'filename="{os.path.join(VISUAL_MESHES, name)}"'
+
+
 @functools.cache
 def lowpoly_urdf() -> str:
-    """Write (once per process) a Panda URDF whose visuals are its convex collision meshes.
+    """Write (once per process) pybullet_data's Panda URDF with low-poly visual meshes.
 
-    The stock visual meshes hold about 100k triangles and make TinyRenderer 10x slower; the
-    collision meshes hold about 3.5k and look like a Panda at 64x64.
+    The stock visual meshes hold about 100k triangles and make TinyRenderer 10x slower; ours
+    (decimated collision meshes, ``scripts/make_lowpoly_panda.py``) hold about 1.5k and look
+    like a Panda at 64x64. Collision meshes stay pybullet_data's.
     """
     root = os.path.join(pybullet_data.getDataPath(), "franka_panda")
     with open(os.path.join(root, "panda.urdf")) as f:
         text = f.read()
-    text = text.replace("package://meshes/visual/", "package://meshes/collision/")
+    text = re.sub(
+        r"<visual>.*?</visual>",
+        lambda visual: re.sub(r'filename="([^"]+)"', _lowpoly_visual, visual.group(0)),
+        text,
+        flags=re.DOTALL,
+    )
     text = text.replace("package://meshes/", os.path.join(root, "meshes") + "/")
     # Light grey links and dark fingers read better than pure white on bright textures.
     text = re.sub(r'<color rgba="[^"]*"/>', '<color rgba="0.85 0.85 0.88 1"/>', text)
@@ -81,7 +95,7 @@ class Panda:
         self.home_tip = np.asarray(home_tip)
         bullet = sim.bullet
         self.body = bullet.loadURDF(
-            lowpoly_urdf(), base_position, useFixedBase=True, flags=bullet.URDF_USE_SELF_COLLISION
+            lowpoly_urdf(), base_position, useFixedBase=True
         )
         for joint in range(bullet.getNumJoints(self.body)):
             bullet.changeDynamics(self.body, joint, linearDamping=0.0, angularDamping=0.0)

@@ -173,6 +173,26 @@ class Simulator:
     def orientation(self, body: int) -> np.ndarray:
         return np.array(self.bullet.getBasePositionAndOrientation(body)[1])
 
+    def sleep(self, body: int) -> None:
+        """Deactivate a resting body until something touches it: resting objects cost nothing.
+
+        Bullet wakes it on contact with an active body and puts it back to sleep once still.
+        """
+        enable = pybullet.ACTIVATION_STATE_ENABLE_SLEEPING
+        self.bullet.changeDynamics(body, -1, activationState=enable)
+        self.bullet.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
+
+    def frame_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """The pose of a body's base frame (pybullet's base pose is its centre of mass)."""
+        bullet = self.bullet
+        com_position, com_orientation = bullet.getBasePositionAndOrientation(body)
+        local_position, local_orientation = bullet.getDynamicsInfo(body, -1)[3:5]
+        inverse = bullet.invertTransform(local_position, local_orientation)
+        position, orientation = bullet.multiplyTransforms(
+            com_position, com_orientation, *inverse
+        )
+        return np.array(position), np.array(orientation)
+
     def set_pose(self, body: int, position, orientation=(0.0, 0.0, 0.0, 1.0)) -> None:
         """Teleport a body and zero its velocity."""
         self.bullet.resetBasePositionAndOrientation(body, position, orientation)
