@@ -52,6 +52,11 @@ def box_mesh(
     return {"vertices": vertices, "indices": indices, "uvs": uvs, "normals": normals}
 
 
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """The quaternion (xyzw) of a rotation by ``yaw`` radians about the vertical axis."""
+    return (0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2)))
+
+
 class BulletClient:
     """pybullet's module API bound to one physics client (every call gets ``physicsClientId``).
 
@@ -192,6 +197,13 @@ class Simulator:
             com_position, com_orientation, *inverse
         )
         return np.array(position), np.array(orientation)
+
+    def local_point(self, body: int, point: np.ndarray) -> np.ndarray:
+        """``point`` (world frame) in the frame of ``body``'s base (its centre of mass)."""
+        bullet = self.bullet
+        position, orientation = bullet.getBasePositionAndOrientation(body)
+        inverse = bullet.invertTransform(position, orientation)
+        return np.array(bullet.multiplyTransforms(*inverse, point, (0, 0, 0, 1))[0])
 
     def set_pose(self, body: int, position, orientation=(0.0, 0.0, 0.0, 1.0)) -> None:
         """Teleport a body and zero its velocity."""

@@ -51,6 +51,18 @@ class Waypoint:
 TASK_REGISTRY: dict[str, type[Task]] = {}
 
 
+def pick_waypoints(
+    grasp_point: Callable[[], np.ndarray], approach: float = 0.08, wait: int = 6
+) -> list[Waypoint]:
+    """Come down on a grasp point from above with the fingers open, then close them on it."""
+    above = lambda: grasp_point() + (0.0, 0.0, approach)  # noqa: E731
+    return [
+        Waypoint(above, gripper_open=True, tolerance=0.015),
+        Waypoint(grasp_point, gripper_open=True, tolerance=0.008),
+        Waypoint(grasp_point, gripper_open=False, tolerance=0.05, wait=wait),
+    ]
+
+
 class Task(ABC):
     """Base class of the pretraining task and the downstream tasks.
 

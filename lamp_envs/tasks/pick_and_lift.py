@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lamp_envs.tasks.base import Task, Waypoint, distance, staged_reward
+from lamp_envs.sim import yaw_quaternion
+from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints, staged_reward
 
 HALF = 0.02
 SUCCESS_DISTANCE = 0.05
@@ -35,8 +36,7 @@ class PickAndLift(Task):
     def reset(self, rng: np.random.Generator) -> None:
         xy = rng.uniform((-0.15, -0.2), (0.15, 0.2))
         yaw = rng.uniform(-np.pi, np.pi)
-        orientation = self.sim.bullet.getQuaternionFromEuler((0, 0, yaw))
-        self.sim.set_pose(self.block, (*xy, HALF), orientation)
+        self.sim.set_pose(self.block, (*xy, HALF), yaw_quaternion(yaw))
         goal_xy = self.sample_xy(rng, (-0.15, -0.2), (0.15, 0.2))
         self.goal = np.array([*goal_xy, rng.uniform(0.15, 0.25)])
         self.sim.set_pose(self.target, self.goal)
@@ -55,11 +55,7 @@ class PickAndLift(Task):
         )
 
     def expert_plan(self) -> list[Waypoint]:
-        above = lambda: self.block_position() + (0, 0, 0.08)  # noqa: E731
-        at = lambda: self.block_position() + (0, 0, 0.0)  # noqa: E731
         return [
-            Waypoint(above, gripper_open=True, tolerance=0.015),
-            Waypoint(at, gripper_open=True, tolerance=0.008),
-            Waypoint(at, gripper_open=False, tolerance=0.05, wait=6),
+            *pick_waypoints(self.block_position),
             Waypoint(self.goal, gripper_open=False, tolerance=0.015, wait=5),
         ]

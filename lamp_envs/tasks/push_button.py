@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from lamp_envs.sim import yaw_quaternion
 from lamp_envs.tasks.base import Task, Waypoint, distance
-from lamp_envs.tasks.phone_on_base import BoxPart, compound_shapes, yaw_quaternion
+from lamp_envs.tasks.parts import box, compound_shapes
 
 BASE_HALF = (0.05, 0.05, 0.012)
 BUTTON_RADIUS = 0.03
@@ -45,9 +46,9 @@ class PushButton(Task):
     def build(self) -> None:
         bullet = self.sim.bullet
         base_top = 2 * BASE_HALF[2]
-        collar = BoxPart((0.037, 0.037, 0.001), (0, 0, base_top), (0.15, 0.15, 0.15, 1), False)
+        collar = box((0.037, 0.037, 0.001), (0, 0, base_top), (0.15, 0.15, 0.15, 1), collide=False)
         base_collision, base_visual = compound_shapes(
-            self.sim, [BoxPart(BASE_HALF, (0, 0, BASE_HALF[2]), (0.55, 0.55, 0.58, 1)), collar]
+            self.sim, [box(BASE_HALF, (0, 0, BASE_HALF[2]), (0.55, 0.55, 0.58, 1)), collar]
         )
         button_collision = bullet.createCollisionShape(
             bullet.GEOM_CYLINDER, radius=BUTTON_RADIUS, height=2 * BUTTON_HALF_HEIGHT
@@ -82,7 +83,7 @@ class PushButton(Task):
     def reset(self, rng: np.random.Generator) -> None:
         xy = rng.uniform((-0.15, -0.2), (0.15, 0.2))
         yaw = rng.uniform(-np.pi / 4, np.pi / 4)
-        self.sim.set_pose(self.body, (*xy, 0.0), yaw_quaternion(self.sim, yaw))
+        self.sim.set_pose(self.body, (*xy, 0.0), yaw_quaternion(yaw))
         self.sim.bullet.resetJointState(self.body, BUTTON_JOINT, 0.0, 0.0)
         self.rest_top = np.array([*xy, self.rest_top_height])
 

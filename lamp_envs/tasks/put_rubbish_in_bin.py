@@ -21,15 +21,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from lamp_envs.tasks.base import Task, Waypoint, distance
-from lamp_envs.tasks.phone_on_base import (
-    BoxPart,
-    Rgba,
-    create_compound,
-    local_point,
-    pick_waypoints,
-    yaw_quaternion,
-)
+from lamp_envs.sim import yaw_quaternion
+from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints
+from lamp_envs.tasks.parts import Part, Rgba, box, compound_body
 
 RUBBISH_RADIUS = 0.025
 TOMATO_RADIUS = 0.02
@@ -47,17 +41,17 @@ BIN_LOW, BIN_HIGH = (-0.2, -0.25), (0.1, 0.25)  # all within easy reach of the a
 HAND_HALF = (0.045, 0.115)  # the hand's xy footprint about the tip, with a margin
 
 
-def bin_parts(wall: Rgba, floor: Rgba) -> list[BoxPart]:
+def bin_parts(wall: Rgba, floor: Rgba) -> list[Part]:
     """A floor and four walls around a square opening, the body frame at the floor's bottom.
 
     A darker floor shows the opening from the cameras.
     """
     wall_z = BIN_HEIGHT / 2
     side = BIN_INNER + BIN_WALL
-    parts = [BoxPart((side + BIN_WALL, side + BIN_WALL, BIN_FLOOR), (0, 0, BIN_FLOOR), floor)]
+    parts = [box((side + BIN_WALL, side + BIN_WALL, BIN_FLOOR), (0, 0, BIN_FLOOR), floor)]
     for sign in (-1, 1):
-        parts.append(BoxPart((BIN_WALL, side + BIN_WALL, wall_z), (sign * side, 0, wall_z), wall))
-        parts.append(BoxPart((BIN_INNER, BIN_WALL, wall_z), (0, sign * side, wall_z), wall))
+        parts.append(box((BIN_WALL, side + BIN_WALL, wall_z), (sign * side, 0, wall_z), wall))
+        parts.append(box((BIN_INNER, BIN_WALL, wall_z), (0, sign * side, wall_z), wall))
     return parts
 
 
@@ -89,7 +83,7 @@ class PutRubbishInBin(Task):
     def build(self) -> None:
         self.rubbish = self._ball(RUBBISH_RADIUS, (0.93, 0.93, 0.86, 1), mass=0.05)
         self.tomatoes = [self._ball(TOMATO_RADIUS, (0.85, 0.12, 0.08, 1), 0.08) for _ in range(2)]
-        self.bin = create_compound(self.sim, bin_parts((0.15, 0.3, 0.65, 1), (0.05, 0.08, 0.2, 1)))
+        self.bin = compound_body(self.sim, bin_parts((0.15, 0.3, 0.65, 1), (0.05, 0.08, 0.2, 1)))
         self.lifted = False
 
     def _ball(self, radius: float, rgba: Rgba, mass: float) -> int:
@@ -108,7 +102,7 @@ class PutRubbishInBin(Task):
         bin_xy = sample_where(rng, BIN_LOW, BIN_HIGH, lambda xy: clear(xy, BIN_RADIUS))
         yaw = rng.uniform(-np.pi, np.pi)
         self.sim.set_pose(self.rubbish, (*rubbish, RUBBISH_RADIUS))
-        self.sim.set_pose(self.bin, (*bin_xy, 0.0), yaw_quaternion(self.sim, yaw))
+        self.sim.set_pose(self.bin, (*bin_xy, 0.0), yaw_quaternion(yaw))
         placed = [rubbish]
         for tomato in self.tomatoes:
             xy = sample_where(
@@ -132,7 +126,7 @@ class PutRubbishInBin(Task):
         return self.sim.position(self.rubbish)
 
     def in_bin(self) -> bool:
-        x, y, z = local_point(self.sim, self.bin, self.rubbish_position())
+        x, y, z = self.sim.local_point(self.bin, self.rubbish_position())
         return max(abs(x), abs(y)) < BIN_INNER and z < BIN_HEIGHT
 
     def is_success(self) -> bool:

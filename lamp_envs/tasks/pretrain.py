@@ -1,0 +1,151 @@
+"""Pretraining: a domain-randomized tabletop with random household objects and no task reward.
+
+As LAMP's pretraining scene: every episode places ``n_objects`` (default 3) instances drawn from
+the object library (11 classes, procedural variants, plus an optional ShapeNet folder) at random
+positions and yaws, and re-textures the table, the walls and the floor with one of 96 fixed
+randomized environments, keeping the default look with probability 0.2.
+
+Layout: objects' bottoms on the table, centres uniform in x in [-0.15, 0.15], y in [-0.2, 0.2],
+at least 12 cm apart, yaw uniform. After settling they sleep (cost no physics) until touched.
+Reward: 0 (the reward comes from a VLM reward wrapper); ``reward_type="sparse"`` gives the latched
+success of "pick up any object": an object grasped and lifted 5 cm above its resting height.
+``info``: ``objects`` (class names, e.g. ``["mug", "knife", "bowl"]``), ``object_keys``,
+``environment`` (index of the randomized environment, -1 for the default look) and
+``eval_reward``, the paper's pretraining evaluation reward
+``clip(1 - d(object, tip) / 0.515, 0, 1) + 3 * grasped``, taken for the best object.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import numpy as np
+
+from lamp_envs.objects import ObjectInstance, ObjectLibrary, spawn_object
+from lamp_envs.randomization import DEFAULT_LOOK, SURFACES, LookSampler, SceneLook, TextureBank
+from lamp_envs.sim import yaw_quaternion
+from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints
+
+LIFT_HEIGHT = 0.05
+EVAL_REACH_SCALE = 0.515
+SPAWN_LOW, SPAWN_HIGH = (-0.15, -0.2), (0.15, 0.2)
+CLEARANCE = 0.12
+SETTLE_SUBSTEPS = 20
+
+
+@functools.cache
+def _library(classes: tuple[str, ...] | None, instances_per_class: int, shapenet_dir: str | None):
+    """One library per process and configuration (building the meshes takes a moment)."""
+    return ObjectLibrary(classes, instances_per_class, shapenet_dir)
+
+
+class Pretrain(Task):
+    name = "pretrain"
+    env_id = "LampPretrain-v0"
+    description = "pick up any object"
+    instructions = ("pick up the object", "grasp an object", "lift something off the table")
+
+    def __init__(
+        self,
+        sim,
+        robot,
+        room,
+        n_objects: int = 3,
+        object_classes: tuple[str, ...] | list[str] | None = None,
+        instances_per_class: int = 6,
+        shapenet_dir: str | os.PathLike | None = None,
+        texture_dir: str | os.PathLike | None = None,
+        n_environments: int = 96,
+        default_look_probability: float = 0.2,
+        randomize_textures: bool = True,
+    ):
+        if not 1 <= n_objects <= 6:
+            raise ValueError(f"n_objects must be between 1 and 6, got {n_objects}")
+        classes = None if object_classes is None else tuple(object_classes)
+        self.library = _library(
+            classes, instances_per_class, None if shapenet_dir is None else str(shapenet_dir)
+        )
+        self.n_objects = n_objects
+        self.looks = None
+        if randomize_textures:
+            bank = TextureBank(image_dir=texture_dir)
+            self.looks = LookSampler(bank, n_environments, default_look_probability)
+        self._shapes: dict = {}
+        self._rest_height: dict[int, float] = {}
+        self.objects: list[tuple[int, ObjectInstance]] = []
+        self.environment, self.look = -1, DEFAULT_LOOK
+        super().__init__(sim, robot, room)
+
+    def build(self) -> None:
+        """Nothing static: objects are spawned per episode (their shapes are cached)."""
+
+    def reset(self, rng: np.random.Generator) -> None:
+        if self.looks is not None:
+            self.environment, self.look = self.looks.sample(rng)
+            self.room.apply_look(self._texture_paths(self.look))
+        placed: list[np.ndarray] = []
+        self.objects = []
+        for instance in self.library.sample(rng, self.n_objects):
+            xy = self.sample_xy(rng, SPAWN_LOW, SPAWN_HIGH, placed, CLEARANCE)
+            placed.append(xy)
+            yaw = yaw_quaternion(rng.uniform(-np.pi, np.pi))
+            body = spawn_object(self.sim.client_id, instance, (*xy, 0.002), yaw, self._shapes)
+            self.episode_bodies.append(body)
+            self.objects.append((body, instance))
+        self.sim.settle(SETTLE_SUBSTEPS)
+        for body, _ in self.objects:
+            self.sim.sleep(body)
+        self._rest_height = {body: self.sim.position(body)[2] for body, _ in self.objects}
+
+    def _texture_paths(self, look: SceneLook) -> dict[str, str | None]:
+        bank = self.looks.bank
+        return {
+            surface: None if index is None else bank.path(index)
+            for surface in SURFACES
+            for index in [getattr(look, surface)]
+        }
+
+    def lifted(self, body: int) -> bool:
+        return self.sim.position(body)[2] > self._rest_height[body] + LIFT_HEIGHT
+
+    def is_success(self) -> bool:
+        return any(self.grasped(b) and self.lifted(b) for b, _ in self.objects)
+
+    def shaped_reward(self) -> float:
+        return 0.0
+
+    def eval_reward(self) -> float:
+        tip = self.tip()
+        return max(
+            float(np.clip(1.0 - distance(self.sim.position(b), tip) / EVAL_REACH_SCALE, 0, 1))
+            + 3.0 * self.grasped(b)
+            for b, _ in self.objects
+        )
+
+    def info(self) -> dict:
+        return {
+            "objects": [instance.class_name for _, instance in self.objects],
+            "object_keys": [instance.key for _, instance in self.objects],
+            "environment": self.environment,
+            "eval_reward": self.eval_reward(),
+        }
+
+    def grasp_point(self, body: int, instance: ObjectInstance) -> np.ndarray:
+        """The instance's grasp point in the world, from the body's current pose."""
+        position, orientation = self.sim.frame_pose(body)
+        rotation = np.array(self.sim.bullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        return position + rotation @ np.asarray(instance.grasp_point)
+
+    def expert_plan(self) -> list[Waypoint]:
+        """Pick up the object nearest to the gripper: above it, down, close, lift."""
+        tip = self.tip()
+        body, instance = min(
+            self.objects, key=lambda o: distance(self.grasp_point(*o)[:2], tip[:2])
+        )
+        at = functools.partial(self.grasp_point, body, instance)
+        lifted = lambda: at() * (1, 1, 0) + (0.0, 0.0, 0.2)  # noqa: E731
+        return [
+            *pick_waypoints(at),
+            Waypoint(lifted, gripper_open=False, tolerance=0.02, wait=5),
+        ]

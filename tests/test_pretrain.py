@@ -1,0 +1,121 @@
+"""LampPretrain-v0: random objects, randomized looks, its info, bad input and no leaks."""
+
+import resource
+
+import gymnasium as gym
+import numpy as np
+import pybullet
+import pytest
+import trimesh
+
+import lamp_envs  # noqa: F401
+from lamp_envs.objects import OBJECT_CLASSES
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = gym.make("LampPretrain-v0")
+    yield env
+    env.close()
+
+
+def test_reward_zero_and_info(env):
+    obs, info = env.reset(seed=0)
+    assert len(info["objects"]) == 3 and set(info["objects"]) <= set(OBJECT_CLASSES)
+    assert len(set(info["object_keys"])) == 3
+    assert -1 <= info["environment"] < 96
+    for _ in range(5):
+        obs, reward, _, _, info = env.step(env.action_space.sample())
+        assert reward == 0.0
+        assert 0.0 <= info["eval_reward"] <= 4.0
+
+
+def test_objects_and_textures_change_between_episodes(env):
+    scenes, fronts, looks = set(), [], set()
+    for seed in range(12):
+        obs, info = env.reset(seed=seed)
+        scenes.add(tuple(info["object_keys"]))
+        looks.add(info["environment"])
+        fronts.append(obs["image_front"])
+    assert len(scenes) >= 10
+    assert len(looks) >= 6 and all(-1 <= k < 96 for k in looks)
+    # The background (top rows: the wall behind the robot) changes with the look.
+    backgrounds = {front[:6].tobytes() for front in fronts}
+    assert len(backgrounds) >= 6
+
+
+def test_looks_stay_within_96_environments_and_default_is_kept_20_percent():
+    env = gym.make("LampPretrain-v0").unwrapped
+    sampler = env.task.looks
+    rng = np.random.default_rng(0)
+    indices = [sampler.sample(rng)[0] for _ in range(4000)]
+    assert set(indices) <= set(range(-1, 96))
+    assert len(set(indices)) == 97
+    assert abs(np.mean(np.array(indices) == -1) - 0.2) < 0.03
+    env.close()
+
+
+def test_grasp_raises_eval_reward(env):
+    expert = lamp_envs.make_expert(env)
+    obs, info = env.reset(seed=3)
+    start = info["eval_reward"]
+    for _ in range(150):
+        obs, _, _, _, info = env.step(expert(obs))
+        if info["is_success"]:
+            break
+    assert info["is_success"] and info["eval_reward"] > 3.0 > start
+
+
+def test_object_classes_can_be_chosen():
+    env = gym.make("LampPretrain-v0", object_classes=["mug", "knife"], n_objects=2)
+    for seed in range(4):
+        _, info = env.reset(seed=seed)
+        assert set(info["objects"]) <= {"mug", "knife"}
+    env.close()
+
+
+def test_unknown_class_names_the_valid_ones():
+    with pytest.raises(ValueError, match="telephone"):
+        gym.make("LampPretrain-v0", object_classes=["dragon"])
+
+
+@pytest.mark.parametrize("folder", ["missing", "empty"])
+def test_bad_texture_or_mesh_folder(tmp_path, folder):
+    path = tmp_path / folder
+    if folder == "empty":
+        path.mkdir()
+    with pytest.raises(ValueError, match=r"\.png|\.jpg"):
+        gym.make("LampPretrain-v0", texture_dir=path)
+    with pytest.raises(ValueError, match="model_normalized.obj"):
+        gym.make("LampPretrain-v0", shapenet_dir=path)
+
+
+def test_shapenet_folder_adds_objects(tmp_path):
+    model = tmp_path / "03797390" / "abc" / "models"
+    model.mkdir(parents=True)
+    trimesh.creation.cylinder(radius=0.4, height=1.0, sections=10).export(
+        model / "model_normalized.obj"
+    )
+    env = gym.make("LampPretrain-v0", shapenet_dir=tmp_path, object_classes=["mug"], n_objects=1,
+                   instances_per_class=1)
+    keys = {env.reset(seed=seed)[1]["object_keys"][0] for seed in range(10)}
+    assert any(key.startswith("shapenet/") for key in keys)
+    env.close()
+
+
+@pytest.mark.parametrize("resets", [300, pytest.param(3000, marks=pytest.mark.slow)])
+def test_resets_leak_no_bodies_shapes_or_memory(resets):
+    env = gym.make("LampPretrain-v0").unwrapped
+    env.reset(seed=0)
+    bodies = env.sim.bullet.getNumBodies()
+    first_probe = env.sim.bullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.01)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    for seed in range(1, resets + 1):
+        env.reset(seed=seed)
+    assert env.sim.bullet.getNumBodies() == bodies
+    # One collision shape per library instance at most, however many resets.
+    last_probe = env.sim.bullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.01)
+    new_shapes = last_probe - first_probe
+    assert new_shapes <= len(env.task.library.instances()) + 1
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss < 50_000  # KiB
+    env.close()
