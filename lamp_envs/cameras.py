@@ -13,7 +13,7 @@ CAMERA_NAMES = ("front", "wrist")
 def front_camera(size: int) -> Camera:
     """Facing the robot from across the table, like RLBench's front camera."""
     return Camera(
-        eye=(0.70, 0.0, 0.62), target=(-0.25, 0.0, 0.05), fov=55.0, width=size, height=size
+        eye=(0.62, 0.0, 0.55), target=(-0.15, 0.0, 0.0), fov=48.0, width=size, height=size
     )
 
 
