@@ -2,9 +2,11 @@
 
 Action (as in the LAMP reference): ``a`` in [-1, 1]^4. ``a[:3] * max_delta`` is the displacement of
 the gripper tip in metres (3 cm at most by default); the target is clipped to the workspace box,
-whose top is the tip's height at reset (LAMP's z guard). The gripper keeps a fixed downward
-orientation. ``a[3] > 0`` opens the gripper, ``a[3] <= 0`` closes it (LAMP maps it to [0, 1] and
-opens above 0.5). Grasping is physical: the fingers squeeze the object and friction holds it.
+whose top, 5 cm above the tip's height at reset, plays the part of LAMP's z guard (which keeps the
+tip below its reset height; the extra 5 cm lets the umbrella clear its stand). The gripper keeps
+a fixed downward orientation. ``a[3] > 0`` opens the gripper, ``a[3] <= 0`` closes it (LAMP maps
+it to [0, 1] and opens above 0.5). Grasping is physical: the fingers squeeze the object and
+friction holds it.
 """
 
 from __future__ import annotations

@@ -138,14 +138,14 @@ class Simulator:
         pybullet names a cylinder's visual height ``length`` and its collision height ``height``;
         pass ``height`` and it is translated.
         """
-        visual_geometry = dict(geometry)
+        visual_shape, visual_geometry = shape, dict(geometry)
         if "height" in visual_geometry:
             visual_geometry["length"] = visual_geometry.pop("height")
         if shape == pybullet.GEOM_BOX:
             # A mesh with UVs in metres: image textures tile instead of stretching per face.
-            shape, visual_geometry = pybullet.GEOM_MESH, box_mesh(visual_geometry["halfExtents"])
-        visual = self.bullet.createVisualShape(shape, rgbaColor=rgba, **visual_geometry)
-        shape = pybullet.GEOM_BOX if "halfExtents" in geometry else shape
+            visual_shape = pybullet.GEOM_MESH
+            visual_geometry = box_mesh(visual_geometry["halfExtents"])
+        visual = self.bullet.createVisualShape(visual_shape, rgbaColor=rgba, **visual_geometry)
         collision = self.bullet.createCollisionShape(shape, **geometry) if collide else -1
         body = self.bullet.createMultiBody(
             baseMass=mass,

@@ -166,8 +166,9 @@ def test_time_limit_is_150_steps(reach):
         assert truncated == (step == 150)
 
 
-def test_async_vector_env():
-    envs = gym.make_vec("LampReachTarget-v0", num_envs=2, vectorization_mode="async")
+@pytest.mark.parametrize("env_id", ["LampReachTarget-v0", "LampPretrain-v0"])
+def test_async_vector_env(env_id):
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="async")
     obs, _ = envs.reset(seed=[0, 1])
     assert obs["image_front"].shape == (2, 64, 64, 3)
     assert not np.array_equal(obs["image_front"][0], obs["image_front"][1])

@@ -73,7 +73,6 @@ class Task(ABC):
     env_id: ClassVar[str]  # the Gymnasium id, e.g. "LampReachTarget-v0"
     description: ClassVar[str]  # one line, natural language
     instructions: ClassVar[tuple[str, ...]]  # variants for language-conditioned finetuning
-    randomize_look: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
