@@ -51,6 +51,20 @@ class Waypoint:
 TASK_REGISTRY: dict[str, type[Task]] = {}
 
 
+def sample_where(
+    rng: np.random.Generator,
+    low: tuple[float, float],
+    high: tuple[float, float],
+    ok: Callable[[np.ndarray], bool],
+) -> np.ndarray:
+    """A uniform point in a rectangle where ``ok`` holds (the last try after 100 misses)."""
+    for _ in range(100):
+        xy = rng.uniform(low, high)
+        if ok(xy):
+            break
+    return xy
+
+
 def pick_waypoints(
     grasp_point: Callable[[], np.ndarray], approach: float = 0.08, wait: int = 6
 ) -> list[Waypoint]:
@@ -137,11 +151,12 @@ class Task(ABC):
         clearance: float = 0.1,
     ) -> np.ndarray:
         """A uniform point in a rectangle at least ``clearance`` away from ``avoid`` (xy)."""
-        for _ in range(100):
-            xy = rng.uniform(low, high)
-            if all(np.linalg.norm(xy - np.asarray(a)[:2]) >= clearance for a in avoid):
-                return xy
-        return xy
+        return sample_where(
+            rng,
+            low,
+            high,
+            lambda xy: all(np.linalg.norm(xy - np.asarray(a)[:2]) >= clearance for a in avoid),
+        )
 
 
 class WaypointExpert:

@@ -17,12 +17,10 @@ and reach = exp(-d(rubbish, 16 cm above the bin's centre)) counted only once lif
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from lamp_envs.sim import yaw_quaternion
-from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints
+from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints, sample_where
 from lamp_envs.tasks.parts import Part, Rgba, box, compound_body
 
 RUBBISH_RADIUS = 0.025
@@ -53,20 +51,6 @@ def bin_parts(wall: Rgba, floor: Rgba) -> list[Part]:
         parts.append(box((BIN_WALL, side + BIN_WALL, wall_z), (sign * side, 0, wall_z), wall))
         parts.append(box((BIN_INNER, BIN_WALL, wall_z), (0, sign * side, wall_z), wall))
     return parts
-
-
-def sample_where(
-    rng: np.random.Generator,
-    low: tuple[float, float],
-    high: tuple[float, float],
-    ok: Callable[[np.ndarray], bool],
-) -> np.ndarray:
-    """A uniform point in a rectangle where ``ok`` holds (the last try after 100 misses)."""
-    for _ in range(100):
-        xy = rng.uniform(low, high)
-        if ok(xy):
-            break
-    return xy
 
 
 class PutRubbishInBin(Task):

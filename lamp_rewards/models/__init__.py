@@ -1,0 +1,36 @@
+"""Reward models by name, each loaded from a local checkpoint (nothing is downloaded)."""
+
+from __future__ import annotations
+
+import importlib
+
+import torch
+
+from lamp_rewards.models.base import RewardModel
+
+# name -> "module:function"; imported on demand, so unused models cost no import time.
+MODEL_LOADERS: dict[str, str] = {
+    "r3m": "lamp_rewards.models.r3m:load",
+    "clip-zest": "lamp_rewards.models.clip_zest:load",
+    "video": "lamp_rewards.models.video:load",
+}
+
+
+def load_reward_model(
+    name: str,
+    checkpoint: str | None = None,
+    device: str | torch.device | None = None,
+    **kwargs,
+) -> RewardModel:
+    """Load reward model ``name`` from a local ``checkpoint`` on ``device`` (default: GPU if any).
+
+    ``kwargs`` go to the model's loader (e.g. ``bf16=False``).
+    """
+    if name not in MODEL_LOADERS:
+        raise ValueError(f"unknown reward model {name!r}; valid: {sorted(MODEL_LOADERS)}")
+    module, function = MODEL_LOADERS[name].split(":")
+    loader = getattr(importlib.import_module(module), function)
+    return loader(checkpoint, device=device, **kwargs)
+
+
+__all__ = ["MODEL_LOADERS", "RewardModel", "load_reward_model"]

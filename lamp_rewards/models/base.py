@@ -1,0 +1,123 @@
+"""The one interface every reward model implements: encode frames, encode text, score.
+
+A reward model turns an episode's frames and an instruction into one reward per frame. The
+wrappers and relabelling code only ever call this interface, so models are swappable:
+
+- :meth:`RewardModel.encode_frames`: uint8 frames ``[N, H, W, 3]`` -> per-frame features
+  ``[N, F]`` (batched, no gradient, bf16 autocast on the CPU, channels-last).
+- :meth:`RewardModel.encode_text`: instructions -> text embeddings ``[N, D]`` (cached per string).
+- :meth:`RewardModel.instruction_context`: what :meth:`score` needs of an instruction (the text
+  embedding; CLIP-ZeST's difference to the inverted instruction).
+- :meth:`RewardModel.score`: one episode's frame features so far and an instruction context ->
+  the rewards of the requested steps (reward ``i`` depends on frames ``0..i`` only).
+- :meth:`RewardModel.score_episode`: the whole-episode convenience built on the three above.
+
+Per-step use caches the frame features of the episode as they arrive and the instruction
+context, so each step costs one image encoding (batched across sub-envs) and a small head.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+import torch
+
+
+def default_device(device: str | torch.device | None = None) -> torch.device:
+    """``device`` if given, else the GPU when there is one, else the CPU."""
+    if device is not None:
+        return torch.device(device)
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+@contextlib.contextmanager
+def fast_inference(device: torch.device, bf16: bool = True) -> Iterator[None]:
+    """No gradient, and bf16 autocast where it pays (CPUs with AMX/AVX-512 bf16, and GPUs)."""
+    with torch.inference_mode():
+        if bf16:
+            with torch.autocast(device.type, dtype=torch.bfloat16):
+                yield
+        else:
+            yield
+
+
+def frames_to_tensor(frames: np.ndarray, device: torch.device) -> torch.Tensor:
+    """uint8 ``[N, H, W, 3]`` (or one ``[H, W, 3]`` frame) -> float ``[N, 3, H, W]`` in 0-255,
+    channels-last in memory (faster convolutions on the CPU)."""
+    array = np.asarray(frames)
+    if array.ndim == 3:
+        array = array[None]
+    if array.ndim != 4 or array.shape[-1] != 3:
+        raise ValueError(f"frames must be uint8 [N, H, W, 3], got shape {array.shape}")
+    if array.dtype != np.uint8:
+        raise ValueError(f"frames must be uint8 (0-255), got {array.dtype}")
+    tensor = torch.from_numpy(np.ascontiguousarray(array)).to(device)
+    return tensor.permute(0, 3, 1, 2).float().contiguous(memory_format=torch.channels_last)
+
+
+class RewardModel(ABC):
+    """A frozen vision-language model that scores frames against an instruction."""
+
+    name: str
+    text_dim: int  # size of encode_text's embeddings (the agent's ``lang_embedding``)
+
+    def __init__(self, device: str | torch.device | None = None, bf16: bool = True):
+        self.device = default_device(device)
+        self.bf16 = bf16
+        self._text_cache: dict[str, torch.Tensor] = {}
+
+    # --- what each model implements -----------------------------------------------------------
+
+    @abstractmethod
+    def _encode_frames(self, pixels: torch.Tensor) -> torch.Tensor:
+        """float ``[N, 3, H, W]`` in 0-255 on ``self.device`` -> features ``[N, F]``."""
+
+    @abstractmethod
+    def _encode_text(self, texts: list[str]) -> torch.Tensor:
+        """Instructions -> embeddings ``[N, D]`` (each encoded as the model prescribes)."""
+
+    @abstractmethod
+    def score(
+        self, frame_features: torch.Tensor, context: torch.Tensor, steps: Sequence[int]
+    ) -> torch.Tensor:
+        """Rewards ``[len(steps)]`` of an episode whose frame features so far are ``[T, F]``."""
+
+    # --- shared behaviour ---------------------------------------------------------------------
+
+    def encode_frames(self, frames: np.ndarray, batch_size: int = 64) -> torch.Tensor:
+        """Features ``[N, F]`` (float32) of uint8 frames ``[N, H, W, 3]``, in batches."""
+        pixels = frames_to_tensor(frames, self.device)
+        with fast_inference(self.device, self.bf16):
+            chunks = [
+                self._encode_frames(pixels[i : i + batch_size])
+                for i in range(0, len(pixels), batch_size)
+            ]
+        return torch.cat(chunks).float()
+
+    def encode_text(self, texts: Sequence[str]) -> torch.Tensor:
+        """Embeddings ``[N, D]`` (float32) of instructions, each computed once and cached."""
+        if isinstance(texts, str):
+            raise TypeError("encode_text takes a list of strings, not one string")
+        missing = [t for t in dict.fromkeys(texts) if t not in self._text_cache]
+        if missing:
+            with fast_inference(self.device, self.bf16):
+                embeddings = self._encode_text(missing).float()
+            self._text_cache.update(zip(missing, embeddings, strict=True))
+        return torch.stack([self._text_cache[t] for t in texts])
+
+    def instruction_context(self, instruction: str, **kwargs) -> torch.Tensor:
+        """What :meth:`score` needs of an instruction; by default its text embedding."""
+        if kwargs:
+            raise TypeError(f"{self.name} takes no instruction options, got {sorted(kwargs)}")
+        return self.encode_text([instruction])[0]
+
+    def score_episode(self, frames: np.ndarray, instruction: str, **kwargs) -> np.ndarray:
+        """Rewards ``[T]`` (float32) of a whole episode's frames ``[T, H, W, 3]``, in one pass."""
+        features = self.encode_frames(frames)
+        context = self.instruction_context(instruction, **kwargs)
+        with fast_inference(self.device, self.bf16):
+            rewards = self.score(features, context, range(len(features)))
+        return rewards.float().cpu().numpy().astype(np.float32)
