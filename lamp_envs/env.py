@@ -81,8 +81,9 @@ class LampEnv(gym.Env):
         super().reset(seed=seed)
         self.episode_index += 1
         self._succeeded = False
-        self.task.remove_episode_bodies()
-        self.sim.forget_contacts(keep=(self.robot.body, *self.room.bodies()))
+        self.sim.forget_contacts(
+            keep=(self.robot.body, *self.room.bodies(), *self.task.parked_bodies())
+        )
         self.robot.reset()
         self.task.reset(self.np_random)
         self.sim.settle(30)

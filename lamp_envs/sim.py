@@ -187,6 +187,9 @@ class Simulator:
         self.bullet.changeDynamics(body, -1, activationState=enable)
         self.bullet.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
 
+    def wake(self, body: int) -> None:
+        self.bullet.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_WAKE_UP)
+
     def frame_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         """The pose of a body's base frame (pybullet's base pose is its centre of mass)."""
         bullet = self.bullet
@@ -204,6 +207,13 @@ class Simulator:
         position, orientation = bullet.getBasePositionAndOrientation(body)
         inverse = bullet.invertTransform(position, orientation)
         return np.array(bullet.multiplyTransforms(*inverse, point, (0, 0, 0, 1))[0])
+
+    def set_frame_pose(self, body: int, position, orientation=(0.0, 0.0, 0.0, 1.0)) -> None:
+        """Teleport a body by its base frame (``set_pose`` places its centre of mass)."""
+        bullet = self.bullet
+        local_position, local_orientation = bullet.getDynamicsInfo(body, -1)[3:5]
+        com = bullet.multiplyTransforms(position, orientation, local_position, local_orientation)
+        self.set_pose(body, *com)
 
     def set_pose(self, body: int, position, orientation=(0.0, 0.0, 0.0, 1.0)) -> None:
         """Teleport a body and zero its velocity."""

@@ -1,6 +1,6 @@
 """LampPretrain-v0: random objects, randomized looks, its info, bad input and no leaks."""
 
-import resource
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -103,19 +103,26 @@ def test_shapenet_folder_adds_objects(tmp_path):
     env.close()
 
 
+def _resident_megabytes() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
 @pytest.mark.parametrize("resets", [300, pytest.param(3000, marks=pytest.mark.slow)])
 def test_resets_leak_no_bodies_shapes_or_memory(resets):
     env = gym.make("LampPretrain-v0").unwrapped
     env.reset(seed=0)
-    bodies = env.sim.bullet.getNumBodies()
+    scene_bodies = env.sim.bullet.getNumBodies() - env.task.n_objects
+    instances = len(env.task.library.instances())
     first_probe = env.sim.bullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.01)
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    for seed in range(1, resets + 1):
+    for seed in range(1, 200):  # most instances have been used by now
         env.reset(seed=seed)
-    assert env.sim.bullet.getNumBodies() == bodies
-    # One collision shape per library instance at most, however many resets.
+    memory = _resident_megabytes()
+    for seed in range(200, 200 + resets):
+        env.reset(seed=seed)
+    # One body and one collision shape per library instance at most, however many resets.
+    assert env.sim.bullet.getNumBodies() <= scene_bodies + instances
     last_probe = env.sim.bullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.01)
-    new_shapes = last_probe - first_probe
-    assert new_shapes <= len(env.task.library.instances()) + 1
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss < 50_000  # KiB
+    assert last_probe - first_probe <= instances + 1
+    assert _resident_megabytes() - memory < 5.0
     env.close()

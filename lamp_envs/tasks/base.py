@@ -97,7 +97,6 @@ class Task(ABC):
         self.sim = sim
         self.robot = robot
         self.room = room
-        self.episode_bodies: list[int] = []
         self.build()
 
     @abstractmethod
@@ -120,15 +119,13 @@ class Task(ABC):
     def expert_plan(self) -> list[Waypoint]:
         """Waypoints of the scripted expert for the episode that was just reset."""
 
-    def remove_episode_bodies(self) -> None:
-        """Remove the bodies ``reset`` created and listed in ``episode_bodies``.
+    def parked_bodies(self) -> tuple[int, ...]:
+        """Bodies out of play this episode, asleep far away: resets leave them alone.
 
-        Most tasks create every body once in ``build``; the pretraining task's objects change
-        every episode.
+        Most tasks use every body they build; the pretraining task parks the objects it is not
+        showing (pybullet leaks a few KB for each body created and removed, so it never removes).
         """
-        for body in self.episode_bodies:
-            self.sim.bullet.removeBody(body)
-        self.episode_bodies.clear()
+        return ()
 
     def info(self) -> dict:
         """Task-specific entries of the step ``info``."""

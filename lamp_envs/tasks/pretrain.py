@@ -7,6 +7,8 @@ randomized environments, keeping the default look with probability 0.2.
 
 Layout: objects' bottoms on the table, centres uniform in x in [-0.15, 0.15], y in [-0.2, 0.2],
 at least 12 cm apart, yaw uniform. After settling they sleep (cost no physics) until touched.
+Each instance's body is created once and parked (asleep, invisible, far away) while out of play:
+pybullet leaks a few KB for every body created and removed.
 Reward: 0 (the reward comes from a VLM reward wrapper); ``reward_type="sparse"`` gives the latched
 success of "pick up any object": an object grasped and lifted 5 cm above its resting height.
 ``info``: ``objects`` (class names, e.g. ``["mug", "knife", "bowl"]``), ``object_keys``,
@@ -32,6 +34,7 @@ EVAL_REACH_SCALE = 0.515
 SPAWN_LOW, SPAWN_HIGH = (-0.15, -0.2), (0.15, 0.2)
 CLEARANCE = 0.12
 SETTLE_SUBSTEPS = 20
+PARKING_X, PARKING_Y = 50.0, 50.0  # where out-of-play objects wait, far from everything
 
 
 @functools.cache
@@ -71,7 +74,7 @@ class Pretrain(Task):
         if randomize_textures:
             bank = TextureBank(image_dir=texture_dir)
             self.looks = LookSampler(bank, n_environments, default_look_probability)
-        self._shapes: dict = {}
+        self._pool: dict[str, int] = {}  # instance key -> its body, created once
         self._rest_height: dict[int, float] = {}
         self.objects: list[tuple[int, ObjectInstance]] = []
         self.environment, self.look = -1, DEFAULT_LOOK
@@ -84,19 +87,42 @@ class Pretrain(Task):
         if self.looks is not None:
             self.environment, self.look = self.looks.sample(rng)
             self.room.apply_look(self._texture_paths(self.look))
+        for body, instance in self.objects:
+            self._park(body, instance)
         placed: list[np.ndarray] = []
         self.objects = []
         for instance in self.library.sample(rng, self.n_objects):
             xy = self.sample_xy(rng, SPAWN_LOW, SPAWN_HIGH, placed, CLEARANCE)
             placed.append(xy)
+            body = self._take(instance)
             yaw = yaw_quaternion(rng.uniform(-np.pi, np.pi))
-            body = spawn_object(self.sim.client_id, instance, (*xy, 0.002), yaw, self._shapes)
-            self.episode_bodies.append(body)
+            self.sim.set_frame_pose(body, (*xy, 0.002), yaw)
             self.objects.append((body, instance))
         self.sim.settle(SETTLE_SUBSTEPS)
         for body, _ in self.objects:
             self.sim.sleep(body)
         self._rest_height = {body: self.sim.position(body)[2] for body, _ in self.objects}
+
+    def _take(self, instance: ObjectInstance) -> int:
+        """The instance's body, created on first use, visible and awake."""
+        body = self._pool.get(instance.key)
+        if body is None:
+            body = spawn_object(self.sim.client_id, instance, (0, 0, 0), (0, 0, 0, 1), {})
+            self._pool[instance.key] = body
+        self.sim.bullet.changeVisualShape(body, -1, rgbaColor=instance.rgba)
+        self.sim.wake(body)
+        return body
+
+    def _park(self, body: int, instance: ObjectInstance) -> None:
+        """Put a body out of play: far away (each its own spot), asleep and invisible."""
+        spot = list(self._pool).index(instance.key)
+        self.sim.set_pose(body, (PARKING_X + 0.5 * spot, PARKING_Y, 0.0))
+        self.sim.sleep(body)
+        self.sim.bullet.changeVisualShape(body, -1, rgbaColor=(0, 0, 0, 0))
+
+    def parked_bodies(self) -> tuple[int, ...]:
+        active = {body for body, _ in self.objects}
+        return tuple(body for body in self._pool.values() if body not in active)
 
     def _texture_paths(self, look: SceneLook) -> dict[str, str | None]:
         bank = self.looks.bank
