@@ -69,6 +69,10 @@ class RewardModel(ABC):
         self.bf16 = bf16
         self._text_cache: dict[str, torch.Tensor] = {}
 
+    def __deepcopy__(self, memo: dict) -> RewardModel:
+        """Frozen models are shared, never copied (wrappers' specs deep-copy their arguments)."""
+        return self
+
     # --- what each model implements -----------------------------------------------------------
 
     @abstractmethod
