@@ -18,55 +18,19 @@ from lamp_rewards.models.r3m import (
     infer_distilbert_config,
     infer_resnet_depth,
 )
+from tests.rewards.conftest import HIDDEN, TEXT_DIM, official_r3m_state, r3m_head
 
 PICK_UP_THE_MUG = [101, 4060, 2039, 1996, 14757, 102]  # BERT-uncased ids, [CLS] ... [SEP]
-HIDDEN = 16
-TEXT_DIM = 32
-
-
-def _head(feature_dim: int, text_dim: int = TEXT_DIM, hidden: int = HIDDEN) -> nn.Sequential:
-    sizes = [2 * feature_dim + text_dim] + [hidden] * 4
-    layers: list[nn.Module] = []
-    for a, b in zip(sizes, sizes[1:], strict=False):
-        layers += [nn.Linear(a, b), nn.ReLU()]
-    return nn.Sequential(*layers, nn.Linear(hidden, 1))
-
-
-def _official(convnet: nn.Module, language: nn.Module, head: nn.Module) -> dict:
-    """R3M's model.pt layout: a DataParallel state dict under "r3m"."""
-    sd = {f"module.convnet.{k}": v for k, v in convnet.state_dict().items()}
-    sd |= {f"module.lang_enc.model.{k}": v for k, v in language.state_dict().items()}
-    sd |= {f"module.lang_rew.pred.{k}": v for k, v in head.state_dict().items()}
-    return sd
 
 
 @pytest.fixture(scope="module")
-def parts() -> tuple[nn.Module, nn.Module, nn.Module]:
-    torch.manual_seed(0)
-    convnet = torchvision.models.resnet18(weights=None)
-    convnet.fc = nn.Identity()
-    for m in convnet.modules():  # non-trivial BatchNorm, so train-mode statistics would show
-        if isinstance(m, nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.2, 0.2)
-            m.running_var.uniform_(0.5, 2.0)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.uniform_(-0.2, 0.2)
-    config = DistilBertConfig(vocab_size=30522, dim=TEXT_DIM, n_layers=1, n_heads=2, hidden_dim=64)
-    language = DistilBertModel(config)
-    head = _head(512)
-    with torch.no_grad():  # larger weights: rewards that vary with the frame, not just biases
-        for m in head:
-            if isinstance(m, nn.Linear):
-                m.weight.mul_(2.0)
-                m.bias.uniform_(-0.1, 0.1)
-    return convnet.eval(), language.eval(), head.eval()
+def parts(r3m_parts) -> tuple[nn.Module, nn.Module, nn.Module]:
+    return r3m_parts
 
 
 @pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory, parts) -> Path:
-    path = tmp_path_factory.mktemp("r3m") / "model.pt"
-    torch.save({"r3m": _official(*parts), "lang_config": {"n_heads": 2}}, path)
-    return path
+def checkpoint(r3m_checkpoint) -> Path:
+    return r3m_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -193,7 +157,7 @@ def test_resnet50_checkpoint_loads(tmp_path, parts):
     sd = {f"module.convnet.{k}": base[: s.numel()].view(s) for k, s in shapes.items()}
     sd = {k: v.long() if k.endswith("num_batches_tracked") else v for k, v in sd.items()}
     _, language, _ = parts
-    sd |= {k: v for k, v in _official(nn.Identity(), language, _head(2048)).items()}
+    sd |= {k: v for k, v in official_r3m_state(nn.Identity(), language, r3m_head(2048)).items()}
     torch.save({"r3m": sd, "lang_config": {"n_heads": 2}}, tmp_path / "model.pt")
     model = load_reward_model("r3m", tmp_path / "model.pt", device="cpu")
     assert model.feature_dim == 2048 and model.text_dim == TEXT_DIM
@@ -251,7 +215,7 @@ def test_errors(tmp_path, parts):
 
 def test_stripped_checkpoint_rejected(tmp_path, parts):
     """What remains after r3m.load_r3m's remove_language_head: the ResNet only."""
-    sd = {k: v for k, v in _official(*parts).items() if "lang_" not in k}
+    sd = {k: v for k, v in official_r3m_state(*parts).items() if "lang_" not in k}
     path = _save(tmp_path / "model.pt", {"r3m": sd})
     with pytest.raises(ValueError, match="full R3M checkpoint"):
         load_reward_model("r3m", path)
