@@ -25,6 +25,10 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 import torch
 
+# ImageNet normalisation (R3M's ResNets, X-CLIP), per RGB channel of pixels in 0-1.
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
 
 def default_device(device: str | torch.device | None = None) -> torch.device:
     """``device`` if given, else the GPU when there is one, else the CPU."""

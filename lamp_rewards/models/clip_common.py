@@ -20,8 +20,6 @@ from lamp_rewards.models.clip_tokenizer import tokenize
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 # X-CLIP was trained with ImageNet statistics (mean 123.675, 116.28, 103.53 in 0-255).
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 def require_checkpoint(checkpoint: str | Path | None, model: str, expected: str) -> Path:

@@ -26,13 +26,17 @@ import torch
 import torchvision
 from torch import nn
 
-from lamp_rewards.models.base import RewardModel, default_device, fast_inference
+from lamp_rewards.models.base import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    RewardModel,
+    default_device,
+    fast_inference,
+)
 
 if TYPE_CHECKING:  # transformers is imported only when a model is loaded
     from transformers import DistilBertConfig
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 
 # (block type, blocks in layer1..layer4) -> depth; the three sizes R3M was trained with.
 RESNET_DEPTHS: dict[tuple[str, tuple[int, ...]], int] = {

@@ -42,10 +42,14 @@ import torch
 import torch.nn.functional as F
 from transformers import PreTrainedTokenizerBase, XCLIPModel
 
-from lamp_rewards.models.base import RewardModel, default_device, fast_inference
-from lamp_rewards.models.clip_common import (
+from lamp_rewards.models.base import (
     IMAGENET_MEAN,
     IMAGENET_STD,
+    RewardModel,
+    default_device,
+    fast_inference,
+)
+from lamp_rewards.models.clip_common import (
     ImagePreprocessor,
     embed_text,
     require_checkpoint,
