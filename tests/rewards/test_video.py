@@ -13,7 +13,7 @@ from torchvision.transforms.v2 import functional as TF
 from transformers import CLIPConfig, CLIPModel, XCLIPConfig, XCLIPModel
 
 from lamp_rewards.models import load_reward_model
-from lamp_rewards.models.clip_common import IMAGENET_MEAN, IMAGENET_STD
+from lamp_rewards.models.base import IMAGENET_MEAN, IMAGENET_STD
 from lamp_rewards.models.clip_tokenizer import vendored_clip_tokenizer
 from lamp_rewards.models.video import frame_indices
 
