@@ -7,8 +7,6 @@ import numpy as np
 from lamp_envs.robot import Panda
 from lamp_envs.sim import Camera
 
-CAMERA_NAMES = ("front", "wrist")
-
 
 def front_camera(size: int) -> Camera:
     """Facing the robot from across the table, like RLBench's front camera."""

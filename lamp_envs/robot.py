@@ -160,9 +160,6 @@ class Panda:
             forces=[ARM_FORCE] * len(ARM_JOINTS) + [FINGER_FORCE] * 2,
         )
 
-    def set_gripper(self, open_: bool) -> None:
-        self.gripper_open = open_
-
     # --- state ------------------------------------------------------------------------------
 
     def tip_position(self) -> np.ndarray:

@@ -133,14 +133,8 @@ class Simulator:
         friction: float = 1.0,
         **geometry: object,
     ) -> int:
-        """Create a box, cylinder or sphere body; ``geometry`` holds its pybullet size arguments.
-
-        pybullet names a cylinder's visual height ``length`` and its collision height ``height``;
-        pass ``height`` and it is translated.
-        """
+        """Create a box or sphere body; ``geometry`` holds its pybullet size arguments."""
         visual_shape, visual_geometry = shape, dict(geometry)
-        if "height" in visual_geometry:
-            visual_geometry["length"] = visual_geometry.pop("height")
         if shape == pybullet.GEOM_BOX:
             # A mesh with UVs in metres: image textures tile instead of stretching per face.
             visual_shape = pybullet.GEOM_MESH
@@ -162,11 +156,6 @@ class Simulator:
             pybullet.GEOM_BOX, position, rgba, halfExtents=half_extents, **kwargs
         )
 
-    def create_cylinder(self, radius: float, height: float, position: Vec3, rgba, **kwargs) -> int:
-        return self.create_primitive(
-            pybullet.GEOM_CYLINDER, position, rgba, radius=radius, height=height, **kwargs
-        )
-
     def create_sphere(self, radius: float, position: Vec3, rgba, **kwargs) -> int:
         return self.create_primitive(pybullet.GEOM_SPHERE, position, rgba, radius=radius, **kwargs)
 
@@ -174,9 +163,6 @@ class Simulator:
         if link == -1:
             return np.array(self.bullet.getBasePositionAndOrientation(body)[0])
         return np.array(self.bullet.getLinkState(body, link, computeForwardKinematics=True)[4])
-
-    def orientation(self, body: int) -> np.ndarray:
-        return np.array(self.bullet.getBasePositionAndOrientation(body)[1])
 
     def sleep(self, body: int) -> None:
         """Deactivate a resting body until something touches it: resting objects cost nothing.
