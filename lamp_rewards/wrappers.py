@@ -42,6 +42,7 @@ from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
+from lamp_rewards.models import load_reward_model
 from lamp_rewards.models.base import RewardModel, fast_inference
 from lamp_rewards.prompts import PromptSampler
 
@@ -287,7 +288,7 @@ class _LanguageReward:
 
     def __init__(
         self,
-        model: RewardModel,
+        model: RewardModel | None,
         prompt_style: int | None,
         prompts: Prompts,
         reward_mode: str,
@@ -297,6 +298,8 @@ class _LanguageReward:
         objects_key: str,
         context_kwargs: Mapping[str, Any] | None,
     ) -> None:
+        if model is None:
+            model = load_reward_model()  # the built-in model shipped with the package
         if not isinstance(model, RewardModel):
             raise TypeError(f"model must be a lamp_rewards RewardModel, got {type(model)}")
         self.model = model
@@ -376,7 +379,7 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
     Args:
         env: a Gymnasium env whose frames are a Dict observation's image key, an image Box
             observation, or ``render()`` (``render_mode="rgb_array"``).
-        model: the :class:`RewardModel` that scores frames.
+        model: the :class:`RewardModel` that scores frames; ``None`` loads the built-in one.
         prompt_style, prompts: passed to :class:`~lamp_rewards.prompts.PromptSampler`, which
             samples each episode's instruction from the objects in ``info[objects_key]``.
         image_key: the Dict observation's image key (default: ``image_front`` if present, else
@@ -403,7 +406,7 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        model: RewardModel,
+        model: RewardModel | None = None,
         prompt_style: int | None = 2,
         prompts: Prompts = None,
         image_key: str | None = None,
@@ -443,7 +446,8 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
         )
         self._source = _FrameSource.of(env.observation_space, image_key, env.render_mode)
         self._dict_obs = isinstance(env.observation_space, spaces.Dict)
-        self.observation_space = _with_lang_space(env.observation_space, model.text_dim)
+        text_dim = self._core.model.text_dim
+        self.observation_space = _with_lang_space(env.observation_space, text_dim)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
         self._episode: _EpisodeScorer | None = None
@@ -523,7 +527,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
     def __init__(
         self,
         envs: VectorEnv,
-        model: RewardModel,
+        model: RewardModel | None = None,
         prompt_style: int | None = 2,
         prompts: Prompts = None,
         image_key: str | None = None,
@@ -563,7 +567,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
                 f"unsupported autoreset mode {envs.metadata.get('autoreset_mode')!r}; "
                 f"supported: {[m.value for m in AutoresetMode]}"
             ) from error
-        self.single_observation_space = _with_lang_space(single, model.text_dim)
+        self.single_observation_space = _with_lang_space(single, self._core.model.text_dim)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._seed = seed
         streams = np.random.SeedSequence(seed).spawn(self.num_envs)

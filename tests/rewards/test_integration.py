@@ -39,3 +39,12 @@ def test_env_checkers_pass_with_the_wrapper_on(r3m):
     gym_check_env(env, skip_render_check=True)
     sb3_check_env(env)
     env.close()
+
+
+def test_wrapper_defaults_to_the_builtin_model():
+    env = LanguageRewardWrapper(gym.make("LampPickAndLift-v0", image_size=32), prompt_style=6)
+    obs, info = env.reset(seed=0)
+    assert obs["lang_embedding"].shape == (384,)  # the built-in model's MiniLM embedding
+    _, reward, *_ = env.step(env.action_space.sample())
+    assert np.isfinite(reward)
+    env.close()

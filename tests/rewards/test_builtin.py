@@ -1,0 +1,86 @@
+"""The built-in reward model: shipped weights load offline, score experts above random actions,
+and the data + training pipeline rebuilds a loadable checkpoint."""
+
+from __future__ import annotations
+
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import lamp_envs  # noqa: F401  (registers the env ids)
+from lamp_rewards import load_reward_model
+from lamp_rewards.builtin.data import eval_seed, generate, load_shards, rollout
+from lamp_rewards.builtin.train import TrainConfig, train
+from lamp_rewards.models.builtin import BuiltinRewardModel, default_checkpoint, load
+
+
+@pytest.fixture(scope="module")
+def shipped() -> BuiltinRewardModel:
+    assert os.environ.get("HF_HUB_OFFLINE") == "1"
+    return load_reward_model("builtin", device="cpu")
+
+
+def test_shipped_weights_load_offline_and_are_the_default(shipped: BuiltinRewardModel) -> None:
+    assert default_checkpoint().stat().st_size < 10 * 2**20
+    assert isinstance(shipped, BuiltinRewardModel) and shipped.name == "builtin"
+    assert isinstance(load_reward_model(device="cpu"), BuiltinRewardModel)
+    embedding = shipped.encode_text(["push the red button"])
+    assert embedding.shape == (1, 384)
+    assert torch.allclose(embedding.norm(dim=-1), torch.ones(1), atol=1e-3)
+
+
+def test_expert_scores_above_random_actions(shipped: BuiltinRewardModel) -> None:
+    env = gym.make("LampPushButton-v0")
+    seed = eval_seed("LampPushButton-v0", 0)
+    expert, _, success, _ = rollout(env, seed, True, np.random.default_rng(seed), stride=1)
+    random, *_ = rollout(env, seed, False, np.random.default_rng(seed), stride=1)
+    env.close()
+    assert success
+    instruction = env.unwrapped.task.instructions[0]
+    expert_reward = shipped.score_episode(expert, instruction)
+    random_reward = shipped.score_episode(random, instruction)
+    assert expert_reward.shape == (len(expert),)
+    # The mean: a random arm can end near the button (same layout), the expert gets there first.
+    assert expert_reward.mean() > random_reward.mean() + 1.0
+
+
+def test_tiny_data_and_training_write_a_loadable_checkpoint(tmp_path) -> None:
+    envs = ("LampReachTarget-v0", "LampPushButton-v0")
+    paths = generate(tmp_path / "data", 0, 2, 1, env_ids=envs, progress=False)
+    assert [p.name for p in paths] == [f"{e}.npz" for e in envs]
+    episodes = load_shards(tmp_path / "data")
+    assert len(episodes) == 6 and all(e.frames.shape[1:] == (64, 64, 3) for e in episodes)
+    again = load_shards(
+        generate(tmp_path / "again", 0, 2, 1, env_ids=envs[:1], progress=False)[0].parent
+    )
+    reach = [e for e in episodes if e.env_id == envs[0]]
+    assert all(np.array_equal(a.frames, b.frames) for a, b in zip(again, reach, strict=True))
+
+    out = tmp_path / "model.pt"
+    metadata = train(tmp_path / "data", out, TrainConfig(steps=3, batch=4, log_every=1), False)
+    assert len(metadata["history"]) == 3 and np.isfinite(metadata["history"][-1]["loss"])
+    model = load_reward_model("builtin", str(out), device="cpu")
+    rewards = model.score_episode(episodes[0].frames, episodes[0].labels[0])
+    assert rewards.shape == (len(episodes[0].frames),) and np.isfinite(rewards).all()
+
+
+def test_missing_or_malformed_weights_are_clear_errors(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="python -m lamp_rewards.builtin"):
+        load(tmp_path / "absent.pt")
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable built-in reward checkpoint"):
+        load(garbage)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {}}, foreign)
+    with pytest.raises(ValueError, match="not a built-in reward checkpoint"):
+        load(foreign)
+    net_state = torch.load(default_checkpoint(), weights_only=True)
+    net_state["state_dict"].pop("head.0.weight")
+    broken = tmp_path / "broken.pt"
+    torch.save(net_state, broken)
+    with pytest.raises(ValueError, match="do not match"):
+        load(broken)
