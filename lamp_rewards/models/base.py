@@ -62,6 +62,27 @@ def frames_to_tensor(frames: np.ndarray, device: torch.device) -> torch.Tensor:
     return tensor.permute(0, 3, 1, 2).float().contiguous(memory_format=torch.channels_last)
 
 
+def first_and_step_features(
+    frame_features: torch.Tensor,
+    context: torch.Tensor,
+    steps: Sequence[int],
+    feature_dim: int,
+    text_dim: int,
+    device: torch.device,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """For R3M-form rewards G(F(o_1), F(o_i), L(x)): the checked first frame's features
+    ``[1, F]``, the features of ``steps`` ``[S, F]`` and the context ``[D]``, on ``device``."""
+    if frame_features.ndim != 2 or frame_features.shape[1] != feature_dim:
+        raise ValueError(
+            f"frame_features must be [T, {feature_dim}], got {tuple(frame_features.shape)}"
+        )
+    if context.shape != (text_dim,):
+        raise ValueError(f"context must be [{text_dim}], got {tuple(context.shape)}")
+    features = frame_features.to(device)
+    index = torch.as_tensor(list(steps), dtype=torch.long, device=device)
+    return features[:1], features[index], context.to(device)
+
+
 class RewardModel(ABC):
     """A frozen vision-language model that scores frames against an instruction."""
 

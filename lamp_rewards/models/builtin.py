@@ -29,7 +29,12 @@ import torch
 from torch import nn
 from torch.nn import functional
 
-from lamp_rewards.models.base import RewardModel, default_device, fast_inference
+from lamp_rewards.models.base import (
+    RewardModel,
+    default_device,
+    fast_inference,
+    first_and_step_features,
+)
 
 FORMAT = "lamp-builtin-reward"
 VERSION = 1
@@ -176,16 +181,11 @@ class BuiltinRewardModel(RewardModel):
         self, frame_features: torch.Tensor, context: torch.Tensor, steps: Sequence[int]
     ) -> torch.Tensor:
         """``G(F(o_1), F(o_i), L(x))`` for each ``i`` in ``steps``; ``o_1`` = frame 0."""
-        if frame_features.ndim != 2 or frame_features.shape[1] != self.feature_dim:
-            raise ValueError(
-                f"frame_features must be [T, {self.feature_dim}], got {tuple(frame_features.shape)}"
-            )
-        if context.shape != (self.text_dim,):
-            raise ValueError(f"context must be [{self.text_dim}], got {tuple(context.shape)}")
-        features = frame_features.to(self.device)
-        index = torch.as_tensor(list(steps), dtype=torch.long, device=self.device)
+        first, goal, language = first_and_step_features(
+            frame_features, context, steps, self.feature_dim, self.text_dim, self.device
+        )
         with fast_inference(self.device, self.bf16):
-            return self.net.reward(features[:1], features[index], context.to(self.device)).float()
+            return self.net.reward(first, goal, language).float()
 
 
 def save_checkpoint(net: BuiltinNet, path: str | Path, metadata: Mapping[str, Any]) -> None:

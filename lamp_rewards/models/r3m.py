@@ -32,6 +32,7 @@ from lamp_rewards.models.base import (
     RewardModel,
     default_device,
     fast_inference,
+    first_and_step_features,
 )
 
 if TYPE_CHECKING:  # transformers is imported only when a model is loaded
@@ -127,17 +128,11 @@ class R3MRewardModel(RewardModel):
         self, frame_features: torch.Tensor, context: torch.Tensor, steps: Sequence[int]
     ) -> torch.Tensor:
         """``G(cat(F(o_1), F(o_i), L(x)))`` for each ``i`` in ``steps``; ``o_1`` = frame 0."""
-        if frame_features.ndim != 2 or frame_features.shape[1] != self.feature_dim:
-            raise ValueError(
-                f"frame_features must be [T, {self.feature_dim}], got {tuple(frame_features.shape)}"
-            )
-        if context.shape != (self.text_dim,):
-            raise ValueError(f"context must be [{self.text_dim}], got {tuple(context.shape)}")
-        features = frame_features.to(self.device)
-        index = torch.as_tensor(list(steps), dtype=torch.long, device=self.device)
-        goal = features[index]
-        first = features[:1].expand_as(goal)
-        language = context.to(self.device, features.dtype).expand(len(goal), -1)
+        first, goal, language = first_and_step_features(
+            frame_features, context, steps, self.feature_dim, self.text_dim, self.device
+        )
+        first = first.expand_as(goal)
+        language = language.to(goal.dtype).expand(len(goal), -1)
         with fast_inference(self.device, self.bf16):
             return self.head(torch.cat([first, goal, language], dim=-1)).squeeze(-1).float()
 
