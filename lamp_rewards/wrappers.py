@@ -57,7 +57,7 @@ Prompts = Sequence[str] | str | PathLike | None
 # --- input checks -----------------------------------------------------------------------------
 
 
-def _check_finite(values: torch.Tensor | np.ndarray, what: str) -> None:
+def check_finite(values: torch.Tensor | np.ndarray, what: str) -> None:
     """Raise instead of letting a NaN or inf from a model reach the agent or a replay buffer."""
     if isinstance(values, torch.Tensor):
         finite = bool(torch.isfinite(values).all())
@@ -67,7 +67,7 @@ def _check_finite(values: torch.Tensor | np.ndarray, what: str) -> None:
         raise FloatingPointError(f"{what} is not finite (contains NaN or inf)")
 
 
-def _check_frame(frame: Any, source: str) -> np.ndarray:
+def check_frame(frame: Any, source: str) -> np.ndarray:
     """One uint8 HxWx3 frame, or a clear error naming where it came from."""
     if not isinstance(frame, np.ndarray):
         raise TypeError(f"{source} must be a numpy uint8 [H, W, 3] frame, got {type(frame)}")
@@ -83,7 +83,7 @@ def _as_frames(frames: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
     if not isinstance(frames, np.ndarray):
         if len(frames) == 0:
             raise ValueError("an episode needs at least one frame")
-        frames = np.stack([_check_frame(f, f"frame {i}") for i, f in enumerate(frames)])
+        frames = np.stack([check_frame(f, f"frame {i}") for i, f in enumerate(frames)])
     if frames.ndim != 4 or frames.shape[-1] != 3:
         raise ValueError(f"frames must have shape [T, H, W, 3], got {frames.shape}")
     if frames.dtype != np.uint8:
@@ -104,7 +104,7 @@ def _is_image_space(space: spaces.Space) -> bool:
 
 
 @dataclass(frozen=True)
-class _FrameSource:
+class FrameSource:
     """Where an env's frames are: a Dict observation's key, the observation itself, or render()."""
 
     kind: str  # "key", "observation" or "render"
@@ -117,7 +117,7 @@ class _FrameSource:
         image_key: str | None,
         render_mode: str | None,
         allow_render: bool = True,
-    ) -> _FrameSource:
+    ) -> FrameSource:
         if isinstance(space, spaces.Dict):
             if LANG_KEY in space.spaces:
                 raise ValueError(f"the observation already has a {LANG_KEY!r} key")
@@ -153,17 +153,17 @@ class _FrameSource:
 
     def frame(self, observation: Any, render: Callable[[], Any]) -> np.ndarray:
         if self.kind == "key":
-            return _check_frame(observation[self.key], f"observation[{self.key!r}]")
+            return check_frame(observation[self.key], f"observation[{self.key!r}]")
         if self.kind == "observation":
-            return _check_frame(observation, "the observation")
-        return _check_frame(render(), "env.render()")
+            return check_frame(observation, "the observation")
+        return check_frame(render(), "env.render()")
 
 
 def _lang_space(text_dim: int) -> spaces.Box:
     return spaces.Box(-np.inf, np.inf, (int(text_dim),), np.float32)
 
 
-def _with_lang_space(space: spaces.Space, text_dim: int) -> spaces.Dict:
+def with_lang_space(space: spaces.Space, text_dim: int) -> spaces.Dict:
     """A Dict space gains ``lang_embedding``; any other is nested as ``observation``."""
     if isinstance(space, spaces.Dict):
         return spaces.Dict({**space.spaces, LANG_KEY: _lang_space(text_dim)})
@@ -226,7 +226,7 @@ class _RewardShaper:
         return term if self.reward_mode == "replace" else float(env_reward) + term
 
 
-class _EpisodeScorer:
+class EpisodeScorer:
     """One episode of one env: its instruction, the model's context and text embedding of it
     (computed once), and its frames so far — as features when scored per step, as raw frames
     when scoring is deferred — so memory grows with the episode's length only."""
@@ -239,7 +239,7 @@ class _EpisodeScorer:
         self.context_kwargs = dict(context_kwargs)
         self.context = model.instruction_context(instruction, **self.context_kwargs)
         embedding = model.encode_text([instruction])[0]
-        _check_finite(embedding, f"{model.name}'s text embedding of {instruction!r}")
+        check_finite(embedding, f"{model.name}'s text embedding of {instruction!r}")
         self.embedding = embedding.detach().cpu().numpy().astype(np.float32)
         self.length = 0  # frames seen, the reset frame included
         self._features: torch.Tensor | None = None  # [capacity, F]; rows [:length] are used
@@ -273,7 +273,7 @@ class _EpisodeScorer:
             reward = self.model.score(
                 self._features[: self.length], self.context, [self.length - 1]
             )
-        _check_finite(reward, f"{self.model.name}'s reward")
+        check_finite(reward, f"{self.model.name}'s reward")
         return float(reward.float()[0])
 
     def score_steps(self) -> np.ndarray:
@@ -282,7 +282,7 @@ class _EpisodeScorer:
         return rewards[1:]
 
 
-class _LanguageReward:
+class LanguageReward:
     """What both wrappers share: the model, prompt sampling, reward shaping, and the per-step
     logic that turns a frame (and its features) into a reward for an episode."""
 
@@ -314,7 +314,7 @@ class _LanguageReward:
         if not self.per_step or not frames:
             return [None] * len(frames)
         features = self.model.encode_frames(np.stack(frames))
-        _check_finite(features, f"{self.model.name}'s frame features")
+        check_finite(features, f"{self.model.name}'s frame features")
         return list(features)
 
     def start(
@@ -323,16 +323,16 @@ class _LanguageReward:
         rng: np.random.Generator,
         frame: np.ndarray,
         features: torch.Tensor | None,
-    ) -> _EpisodeScorer:
+    ) -> EpisodeScorer:
         """A new episode: a fresh instruction, its context, and the reset frame."""
         instruction = self.sampler.sample(list(objects) if objects is not None else [], rng)
-        episode = _EpisodeScorer(self.model, instruction, self.context_kwargs)
+        episode = EpisodeScorer(self.model, instruction, self.context_kwargs)
         self._add(episode, frame, features, None)
         return episode
 
     def advance(
         self,
-        episode: _EpisodeScorer,
+        episode: EpisodeScorer,
         frame: np.ndarray,
         features: torch.Tensor | None,
         env_reward: float,
@@ -359,7 +359,7 @@ class _LanguageReward:
 
     @staticmethod
     def _add(
-        episode: _EpisodeScorer,
+        episode: EpisodeScorer,
         frame: np.ndarray,
         features: torch.Tensor | None,
         env_reward: float | None,
@@ -433,7 +433,7 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
             context_kwargs=context_kwargs,
         )
         gym.Wrapper.__init__(self, env)
-        self._core = _LanguageReward(
+        self._core = LanguageReward(
             model,
             prompt_style=prompt_style,
             prompts=prompts,
@@ -444,13 +444,13 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
             objects_key=objects_key,
             context_kwargs=context_kwargs,
         )
-        self._source = _FrameSource.of(env.observation_space, image_key, env.render_mode)
+        self._source = FrameSource.of(env.observation_space, image_key, env.render_mode)
         self._dict_obs = isinstance(env.observation_space, spaces.Dict)
         text_dim = self._core.model.text_dim
-        self.observation_space = _with_lang_space(env.observation_space, text_dim)
+        self.observation_space = with_lang_space(env.observation_space, text_dim)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        self._episode: _EpisodeScorer | None = None
+        self._episode: EpisodeScorer | None = None
 
     @property
     def instruction(self) -> str | None:
@@ -540,7 +540,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
         context_kwargs: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__(envs)
-        self._core = _LanguageReward(
+        self._core = LanguageReward(
             model,
             prompt_style=prompt_style,
             prompts=prompts,
@@ -557,7 +557,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
                 f"VectorLanguageRewardWrapper needs Dict observations with an image key, got "
                 f"{single}; wrap each sub-env in LanguageRewardWrapper instead"
             )
-        self._source = _FrameSource.of(single, image_key, render_mode=None, allow_render=False)
+        self._source = FrameSource.of(single, image_key, render_mode=None, allow_render=False)
         try:
             self._autoreset = AutoresetMode(
                 envs.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
@@ -567,12 +567,12 @@ class VectorLanguageRewardWrapper(VectorWrapper):
                 f"unsupported autoreset mode {envs.metadata.get('autoreset_mode')!r}; "
                 f"supported: {[m.value for m in AutoresetMode]}"
             ) from error
-        self.single_observation_space = _with_lang_space(single, self._core.model.text_dim)
+        self.single_observation_space = with_lang_space(single, self._core.model.text_dim)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._seed = seed
         streams = np.random.SeedSequence(seed).spawn(self.num_envs)
         self._rngs = [np.random.default_rng(stream) for stream in streams]
-        self._episodes: list[_EpisodeScorer | None] = [None] * self.num_envs
+        self._episodes: list[EpisodeScorer | None] = [None] * self.num_envs
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
 
     @property
@@ -645,7 +645,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
     # --- helpers ----------------------------------------------------------------------------
 
     def _frame(self, obs: Mapping[str, np.ndarray], index: int) -> np.ndarray:
-        return _check_frame(obs[self._source.key][index], f"observation[{self._source.key!r}]")
+        return check_frame(obs[self._source.key][index], f"observation[{self._source.key!r}]")
 
     def _continuing_frame(
         self, obs: Mapping[str, np.ndarray], infos: Mapping[str, Any], index: int, done: bool
@@ -655,7 +655,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
             final = _vector_info(infos, "final_obs", index)
             if final is None:
                 raise KeyError("SAME_STEP autoreset but infos has no 'final_obs' of a done env")
-            return _check_frame(final[self._source.key], f"final_obs[{self._source.key!r}]")
+            return check_frame(final[self._source.key], f"final_obs[{self._source.key!r}]")
         return self._frame(obs, index)
 
     def _start(
@@ -697,7 +697,7 @@ def relabel_episode(
     (before shaping). ``kwargs`` go to ``model.instruction_context``.
     """
     rewards = model.score_episode(_as_frames(frames), instruction, **kwargs)
-    _check_finite(rewards, f"{model.name}'s rewards of the episode")
+    check_finite(rewards, f"{model.name}'s rewards of the episode")
     return rewards
 
 

@@ -1,0 +1,27 @@
+"""Stable-Baselines3 building blocks for LAMP: VecEnv wrappers for the RND bonus and the
+language reward, the pretraining mix ``alpha * r_RND + (1 - alpha) * r_LAMP``, and finetuning
+of a pretrained PPO on a downstream task."""
+
+from lamp_agents.sb3.finetune import (
+    InstructionConditionedVecEnv,
+    check_spaces,
+    condition_on_instruction,
+    finetune,
+    freeze_critic_body,
+    load_for_finetuning,
+)
+from lamp_agents.sb3.language import LanguageRewardVecWrapper
+from lamp_agents.sb3.mix import make_pretrain_venv
+from lamp_agents.sb3.rnd import RNDRewardWrapper
+
+__all__ = [
+    "InstructionConditionedVecEnv",
+    "LanguageRewardVecWrapper",
+    "RNDRewardWrapper",
+    "check_spaces",
+    "condition_on_instruction",
+    "finetune",
+    "freeze_critic_body",
+    "load_for_finetuning",
+    "make_pretrain_venv",
+]

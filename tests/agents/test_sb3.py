@@ -1,0 +1,217 @@
+"""SB3 agents on the lamp envs: language and RND wrappers, the pretraining mix, finetuning.
+
+Kept tiny (36 px images, at most a few hundred steps, one torch thread): under 30 s in all.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.env_util import make_vec_env
+
+import lamp_envs  # noqa: F401
+from lamp_agents.sb3 import (
+    LanguageRewardVecWrapper,
+    RNDRewardWrapper,
+    check_spaces,
+    condition_on_instruction,
+    finetune,
+    load_for_finetuning,
+    make_pretrain_venv,
+)
+from lamp_rewards import load_reward_model
+from lamp_rewards.wrappers import LANG_KEY
+
+SIZE = 36  # the smallest size both SB3's NatureCNN and RND's convnets take
+TINY_PPO = {"n_steps": 16, "batch_size": 16, "n_epochs": 1}
+
+warnings.filterwarnings("ignore", category=UserWarning)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    """Tiny networks on a shared CPU: one thread is much faster than contended threads."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_reward_model(bf16=False)  # bf16 autocast is slower on CPUs without AMX
+
+
+def reach_venv(n_envs=2, max_episode_steps=None, seed=0):
+    kwargs = {"image_size": SIZE}
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = max_episode_steps
+    return make_vec_env("LampReachTarget-v0", n_envs=n_envs, seed=seed, env_kwargs=kwargs)
+
+
+@pytest.fixture(scope="module")
+def pretrained(model, tmp_path_factory):
+    """A PPO briefly pretrained on the LAMP mix, saved; (path, venv, model)."""
+    venv = make_pretrain_venv(n_envs=1, image_size=SIZE, model=model, seed=0)
+    agent = PPO("MultiInputPolicy", venv, seed=0, **TINY_PPO)
+    agent.learn(64)
+    path = tmp_path_factory.mktemp("pretrained") / "ppo_lamp.zip"
+    agent.save(path)
+    return path, agent
+
+
+# --- the language wrapper -----------------------------------------------------------------
+
+
+def test_language_wrapper_with_ppo_and_auto_reset(model):
+    venv = LanguageRewardVecWrapper(
+        reach_venv(max_episode_steps=10), model=model, prompts=["reach the red target"], seed=0
+    )
+    assert venv.observation_space[LANG_KEY].shape == (model.text_dim,)
+    obs = venv.reset()
+    assert obs[LANG_KEY].shape == (2, model.text_dim) and obs[LANG_KEY].dtype == np.float32
+    assert venv.reset_infos[0]["instruction"] == "reach the red target"
+    for _ in range(10):
+        obs, rewards, dones, infos = venv.step(np.zeros((2, 4), np.float32))
+        assert np.allclose(rewards, [info["vlm_reward"] for info in infos])
+    assert dones.all()  # the 10-step limit: the terminal obs carries the old episode's embedding
+    assert set(infos[0]["terminal_observation"]) == set(obs)
+    agent = PPO("MultiInputPolicy", venv, seed=0, **TINY_PPO)
+    agent.learn(128)
+    assert agent.num_timesteps >= 128
+
+
+def test_language_reward_matches_whole_episode_scoring(model):
+    """The batched per-step rewards equal the model's own score of the stored episode."""
+    venv = LanguageRewardVecWrapper(
+        reach_venv(n_envs=2), model=model, prompts=["reach it", "touch it"], seed=1
+    )
+    obs = venv.reset()
+    frames = [[obs["image_front"][i]] for i in range(2)]
+    got = [[], []]
+    for _ in range(4):
+        obs, rewards, _, infos = venv.step(np.full((2, 4), 0.5, np.float32))
+        for i in range(2):
+            frames[i].append(obs["image_front"][i])
+            got[i].append(rewards[i])
+    for i in range(2):
+        want = model.score_episode(np.stack(frames[i]), infos[i]["instruction"])[1:]
+        assert np.allclose(got[i], want, atol=1e-4)
+
+
+def test_pretrain_instructions_follow_each_episodes_objects(model):
+    """Objects come from the base VecEnv's reset_infos, also after SB3's auto-resets."""
+    venv = make_pretrain_venv(
+        n_envs=2, image_size=SIZE, model=model, prompt_style=1, env_kwargs={"max_episode_steps": 2}
+    )
+    language = venv.venv  # RND on top of the language wrapper
+
+    def check() -> None:
+        for i, instruction in enumerate(language.instructions):
+            assert language.reset_infos[i]["instruction"] == instruction
+            objects = language.reset_infos[i]["objects"]
+            assert any(name in instruction.lower() for name in objects)
+
+    venv.reset()
+    check()
+    first = language.instructions
+    for _ in range(2):
+        _, _, dones, infos = venv.step(np.zeros((2, 4), np.float32))
+    assert dones.all() and [info["instruction"] for info in infos] == first
+    check()
+
+
+# --- RND and the pretraining mix ----------------------------------------------------------
+
+
+def test_rnd_bonus_shrinks_on_repeated_observations():
+    venv = RNDRewardWrapper(reach_venv(n_envs=2), learning_rate=1e-3, seed=0)
+    batch = venv.reset()
+    before = venv.bonus(batch)
+    for _ in range(30):
+        venv.update(batch)
+    after = venv.bonus(batch)
+    assert before.shape == (2,) and np.all(after < 0.5 * before)
+
+
+def test_rnd_refuses_small_images():
+    venv = make_vec_env("LampReachTarget-v0", n_envs=1, env_kwargs={"image_size": 32})
+    with pytest.raises(ValueError, match="at least 36x36"):
+        RNDRewardWrapper(venv)
+
+
+def test_mix_reward_is_alpha_rnd_plus_one_minus_alpha_lamp(model):
+    venv = make_pretrain_venv(
+        n_envs=2, alpha=0.9, image_size=SIZE, model=model, rnd_kwargs={"normalize_bonus": False}
+    )
+    venv.reset()
+    for _ in range(3):
+        _, rewards, _, infos = venv.step(np.zeros((2, 4), np.float32))
+        want = [0.9 * info["rnd_bonus"] + 0.1 * info["vlm_reward"] for info in infos]
+        assert np.allclose(rewards, want, rtol=1e-5, atol=1e-6)
+
+
+def test_ppo_pretrains_on_the_mix(pretrained):
+    _, agent = pretrained
+    assert agent.num_timesteps >= 64
+    assert LANG_KEY in agent.observation_space.spaces
+
+
+def test_sac_on_a_wrapped_env(model):
+    venv = LanguageRewardVecWrapper(
+        reach_venv(n_envs=1, max_episode_steps=20), model=model, prompts=["reach the red target"]
+    )
+    venv = RNDRewardWrapper(venv, reward_mode="add", scale=0.5)
+    agent = SAC(
+        "MultiInputPolicy", venv, buffer_size=300, learning_starts=50, batch_size=16, seed=0
+    )
+    agent.learn(150)
+    assert agent.replay_buffer.size() == 150
+    # Episodes that ended (every 20 steps) stored a next observation with its own embedding.
+    assert np.all(agent.replay_buffer.next_observations[LANG_KEY][:150] != 0)
+
+
+# --- finetuning ---------------------------------------------------------------------------
+
+
+def test_finetune_starts_from_the_pretrained_policy(pretrained, model):
+    path, agent = pretrained
+    venv = condition_on_instruction(reach_venv(n_envs=1), model=model)
+    assert venv.instruction == lamp_envs.TASKS["reach_target"].instructions[0]
+    loaded = load_for_finetuning(path, venv)
+    obs = venv.reset()
+    want, _ = agent.predict(obs, deterministic=True)
+    got, _ = loaded.predict(obs, deterministic=True)
+    assert np.allclose(got, want)
+
+
+def test_freeze_value_body_keeps_the_critic_body(pretrained, model):
+    path, agent = pretrained
+    body = {k: v.clone() for k, v in agent.policy.mlp_extractor.value_net.state_dict().items()}
+    head = {k: v.clone() for k, v in agent.policy.value_net.state_dict().items()}
+    tuned = finetune(
+        path,
+        "LampReachTarget-v0",
+        total_timesteps=16,
+        freeze_value_body=True,
+        model=model,
+        **TINY_PPO,
+    )
+    assert tuned.num_timesteps >= 16
+    for key, value in tuned.policy.mlp_extractor.value_net.state_dict().items():
+        assert torch.equal(value, body[key])
+    assert any(
+        not torch.equal(value, head[key])
+        for key, value in tuned.policy.value_net.state_dict().items()
+    )
+
+
+def test_mismatched_checkpoint_is_refused(pretrained):
+    path, _ = pretrained
+    with pytest.raises(ValueError, match="condition_on_instruction") as error:
+        check_spaces(path, reach_venv(n_envs=1))
+    assert "'lang_embedding': checkpoint (384,)" in str(error.value)
+    with pytest.raises(ValueError, match="image_front"):
+        finetune(path, "LampReachTarget-v0", total_timesteps=0, env_kwargs={"image_size": 48})
