@@ -8,12 +8,13 @@ training step reads ``metrics = opt.step(loss)``.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch
 from torch import nn
+from torch.utils.checkpoint import checkpoint
 
 
 def mlp(
@@ -83,18 +84,27 @@ class Optimizer:
 
     def step(self, loss: torch.Tensor) -> dict[str, float]:
         """Back-propagate ``loss``, clip, apply one update; returns the loss and gradient norm."""
+        self.opt.zero_grad(set_to_none=True)
+        self.backward(loss)
+        return {f"{self.name}_loss": loss.item()} | self.apply()
+
+    def backward(self, loss: torch.Tensor) -> None:
+        """Accumulate the gradients of ``loss`` (of one micro-batch) for the next :meth:`apply`."""
         if not torch.isfinite(loss):
             raise FloatingPointError(f"{self.name} loss is {loss.item()}")
-        self.opt.zero_grad(set_to_none=True)
         loss.backward()
+
+    def apply(self) -> dict[str, float]:
+        """Clip the accumulated gradients, apply one update and clear them; returns the norm."""
         grad_norm = nn.utils.clip_grad_norm_(self.params, self.config.clip)
         if self.config.warmup:
             scale = min(1.0, (self.updates + 1) / self.config.warmup)
             for group in self.opt.param_groups:
                 group["lr"] = self.config.lr * scale
         self.opt.step()
+        self.opt.zero_grad(set_to_none=True)
         self.updates += 1
-        return {f"{self.name}_loss": loss.item(), f"{self.name}_grad_norm": grad_norm.item()}
+        return {f"{self.name}_grad_norm": grad_norm.item()}
 
     def state_dict(self) -> dict:
         return {"adam": self.opt.state_dict(), "updates": self.updates}
@@ -102,6 +112,46 @@ class Optimizer:
     def load_state_dict(self, state: dict) -> None:
         self.opt.load_state_dict(state["adam"])
         self.updates = int(state["updates"])
+
+
+def chunk_slices(x: torch.Tensor, chunk: int) -> list[slice]:
+    """Consecutive slices of at most ``chunk`` rows covering ``x``'s rows: the micro-batches of
+    an accumulated gradient. One slice if ``chunk`` is 0 or ``x`` is not on a CPU (see
+    :func:`chunked` for why)."""
+    rows = len(x)
+    chunk = chunk if chunk and x.device.type == "cpu" else rows
+    return [slice(start, min(start + chunk, rows)) for start in range(0, rows, chunk)]
+
+
+def chunked(
+    fn: Callable[..., torch.Tensor | tuple[torch.Tensor, ...]],
+    *inputs: torch.Tensor,
+    chunk: int,
+    dim: int = 0,
+) -> torch.Tensor | tuple[torch.Tensor, ...]:
+    """``fn(*inputs)`` computed ``chunk`` slices (along ``dim``) at a time and concatenated
+    along ``dim`` (each output when ``fn`` returns a tuple). The slices must be independent:
+    ``fn`` acts on each alone. ``chunk`` 0, or inputs not on a CPU, call ``fn`` once.
+
+    Why: on a CPU every tensor over glibc's mmap threshold (at most 32 MiB) is fresh memory from
+    the kernel, and faulting its pages in costs 2-4x the arithmetic of an element-wise op over
+    it; a chunk's temporaries stay small and are recycled. Under autograd each chunk is
+    checkpointed (its activations recomputed in the backward pass, one chunk at a time), so the
+    backward's temporaries are chunk-sized too, for the price of one more forward. (A GPU's
+    caching allocator recycles memory anyway.)
+    """
+    if not chunk or inputs[0].shape[dim] <= chunk or inputs[0].device.type != "cpu":
+        return fn(*inputs)
+    # split(), not slicing: ONE backward node that concatenates the chunks' gradients (a
+    # slice's backward would write its chunk into a zero tensor of the whole input's size)
+    pieces = zip(*(x.split(chunk, dim) for x in inputs), strict=True)
+    if torch.is_grad_enabled():
+        outputs = [checkpoint(fn, *args, use_reentrant=False) for args in pieces]
+    else:
+        outputs = [fn(*args) for args in pieces]
+    if isinstance(outputs[0], tuple):
+        return tuple(torch.cat(parts, dim) for parts in zip(*outputs, strict=True))
+    return torch.cat(outputs, dim)
 
 
 @contextmanager
@@ -141,4 +191,14 @@ class StreamNorm(nn.Module):
         return self.scale * x / (self.mag + self.eps)
 
 
-__all__ = ["Optimizer", "OptimizerConfig", "StreamNorm", "frozen", "mlp", "symexp", "symlog"]
+__all__ = [
+    "Optimizer",
+    "OptimizerConfig",
+    "StreamNorm",
+    "chunk_slices",
+    "chunked",
+    "frozen",
+    "mlp",
+    "symexp",
+    "symlog",
+]
