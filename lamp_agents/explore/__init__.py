@@ -17,7 +17,7 @@ enter at different places:
   novelty only through the reward head.
 """
 
-from lamp_agents.explore.plan2explore import EnsembleLinear, Plan2Explore
+from lamp_agents.explore.plan2explore import Disagreement, EnsembleLinear, Plan2Explore
 from lamp_agents.explore.rnd import RND
 
-__all__ = ["RND", "EnsembleLinear", "Plan2Explore"]
+__all__ = ["RND", "Disagreement", "EnsembleLinear", "Plan2Explore"]

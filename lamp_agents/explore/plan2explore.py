@@ -37,13 +37,14 @@ P2E_OPTIMIZER = OptimizerConfig(lr=3e-4)  # the paper's "Exploration Optimizatio
 class EnsembleLinear(nn.Module):
     """``members`` independent linear layers applied in one batched matmul.
 
-    ``y_m = x_m @ W_m + b_m`` with ``W`` [M, in, out] and ``b`` [M, 1, out]; ``x`` is either
-    [M, N, in] (one input per member) or [N, in] (the same input for every member).
+    ``y_m = x @ W[:, m] + b_m`` with ``W`` [in, M, out] and ``b`` [M, 1, out]; ``x`` is either
+    [M, N, in] (one input per member) or [N, in] (the same input for every member). The
+    member axis sits in the middle so that a shared input needs no copy of the weights.
     """
 
     def __init__(self, members: int, in_dim: int, out_dim: int):
         super().__init__()
-        self.weight = nn.Parameter(torch.empty(members, in_dim, out_dim))
+        self.weight = nn.Parameter(torch.empty(in_dim, members, out_dim))
         self.bias = nn.Parameter(torch.empty(members, 1, out_dim))
         # nn.Linear's default initialisation, per member: U(-1/sqrt(in), 1/sqrt(in)).
         bound = 1.0 / math.sqrt(in_dim)
@@ -51,18 +52,56 @@ class EnsembleLinear(nn.Module):
         nn.init.uniform_(self.bias, -bound, bound)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        in_dim, members, out_dim = self.weight.shape
         if x.ndim == 2:
             # a shared input: ONE matmul against every member's weights side by side,
             # x [N, in] @ [in, M * out], instead of copying x once per member
-            members, in_dim, out_dim = self.weight.shape
-            flat = self.weight.permute(1, 0, 2).reshape(in_dim, members * out_dim)
-            y = x @ flat
+            y = x @ self.weight.view(in_dim, members * out_dim)
             return y.view(-1, members, out_dim).transpose(0, 1) + self.bias
-        return torch.baddbmm(self.bias, x, self.weight)
+        return torch.baddbmm(self.bias, x, self.weight.transpose(0, 1))
 
     def extra_repr(self) -> str:
-        members, in_dim, out_dim = self.weight.shape
+        in_dim, members, out_dim = self.weight.shape
         return f"members={members}, in_dim={in_dim}, out_dim={out_dim}"
+
+
+class Disagreement(torch.autograd.Function):
+    """``mean_d std_m(mu)`` of predictions ``mu`` [M, *batch, D], and its gradient, in fp32.
+
+    The population std (``correction=0``, as TensorFlow's). Written by hand because over the
+    ensemble's predictions in imagination, the update's largest tensors, autograd's op-by-op
+    version makes fp32 copies of all of ``mu``: here the sums run member by member into
+    [*batch, D] accumulators (``mu`` itself, bf16 under autocast, is all that is saved). The
+    gradient is
+
+        d r / d mu_m = (mu_m - mean_m mu) / (M * D * std)
+
+    (the mean's own term cancels: the deviations sum to zero over members); 0 where std is 0.
+    """
+
+    @staticmethod
+    def forward(ctx, mu: torch.Tensor) -> torch.Tensor:
+        members, dtype = mu.shape[0], torch.promote_types(mu.dtype, torch.float32)
+        mean = torch.zeros(mu.shape[1:], dtype=dtype, device=mu.device)
+        for member in mu:
+            mean += member
+        mean /= members
+        var = torch.zeros_like(mean)
+        for member in mu:
+            deviation = member - mean
+            var.addcmul_(deviation, deviation)
+        std = var.div_(members).sqrt_()
+        ctx.save_for_backward(mu, mean, std)
+        return std.mean(dim=-1)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        mu, mean, std = ctx.saved_tensors
+        per_dim = grad.unsqueeze(-1) / (mu.shape[0] * mu.shape[-1] * std).clamp_min(1e-30)
+        grad_mu = torch.empty_like(mu)
+        for member, out in zip(mu, grad_mu, strict=True):
+            torch.mul(member - mean, per_dim, out=out)
+        return grad_mu
 
 
 class Plan2Explore(nn.Module):
@@ -114,9 +153,7 @@ class Plan2Explore(nn.Module):
         parameters then collect gradients too (cleared by their own :meth:`update`; freeze them
         with ``requires_grad_(False)`` around the actor step to skip that work).
         """
-        mu = self.predict(feat, action).float()
-        # the population std written out: torch's std kernel is ~5x slower on the CPU here
-        return (mu - mu.mean(dim=0)).pow(2).mean(dim=0).sqrt().mean(dim=-1)
+        return Disagreement.apply(self.predict(feat, action))
 
     def loss(self, feat: torch.Tensor, action: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """``sum_m mean_batch 1/2 ||mu_m - target||^2``: each head's Normal(mu_m, 1) NLL."""
@@ -151,7 +188,9 @@ class Plan2Explore(nn.Module):
         for both layouts (writing into them writes the parameters)."""
         if self.vectorized:
             linears = [layer for layer in self.heads if isinstance(layer, EnsembleLinear)]
-            return [[(lin.weight[m], lin.bias[m]) for lin in linears] for m in range(self.members)]
+            return [
+                [(lin.weight[:, m], lin.bias[m]) for lin in linears] for m in range(self.members)
+            ]
         return [
             [(layer.weight.T, layer.bias[None]) for layer in head if isinstance(layer, nn.Linear)]
             for head in self.heads
@@ -173,4 +212,4 @@ class Plan2Explore(nn.Module):
         self.optimizer.load_state_dict(copy.deepcopy(state))
 
 
-__all__ = ["P2E_OPTIMIZER", "EnsembleLinear", "Plan2Explore"]
+__all__ = ["P2E_OPTIMIZER", "Disagreement", "EnsembleLinear", "Plan2Explore"]

@@ -6,7 +6,7 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 
 import lamp_envs  # noqa: F401
-from lamp_agents.explore import RND, EnsembleLinear, Plan2Explore
+from lamp_agents.explore import RND, Disagreement, EnsembleLinear, Plan2Explore
 from lamp_agents.explore.rnd import RunningMeanStd
 from lamp_agents.nets import OptimizerConfig
 from lamp_agents.sb3 import RNDRewardWrapper
@@ -36,7 +36,7 @@ def transitions(n, seed):
 def test_ensemble_linear_is_one_linear_layer_per_member():
     layer = EnsembleLinear(3, 7, 5)
     x = torch.randn(3, 4, 7)
-    want = torch.stack([x[m] @ layer.weight[m] + layer.bias[m] for m in range(3)])
+    want = torch.stack([x[m] @ layer.weight[:, m] + layer.bias[m] for m in range(3)])
     assert torch.allclose(layer(x), want, atol=1e-6)
     assert torch.allclose(layer(x[0]), layer(x[0].expand(3, 4, 7)))  # shared input
     assert layer.weight.abs().max() <= 7**-0.5  # nn.Linear's U(-1/sqrt(in), 1/sqrt(in))
@@ -107,6 +107,23 @@ def test_state_dict_carries_the_optimizer():
     assert torch.equal(copy.predict(*batch[:2]), p2e.predict(*batch[:2]))
 
 
+def test_disagreement_is_the_population_std_with_its_exact_gradient():
+    mu = torch.randn(4, 3, 5, 6, dtype=torch.float64, requires_grad=True)
+    want = (mu - mu.mean(dim=0)).pow(2).mean(dim=0).sqrt().mean(dim=-1)
+    assert torch.allclose(Disagreement.apply(mu), want)
+    assert torch.autograd.gradcheck(Disagreement.apply, (mu,))
+    # bf16 predictions (autocast): fp32 result, gradient back in bf16
+    half = mu.detach().bfloat16().requires_grad_()
+    out = Disagreement.apply(half)
+    assert out.dtype == torch.float32
+    out.sum().backward()
+    assert half.grad.dtype == torch.bfloat16
+    # members that agree: zero disagreement and a zero (not NaN) gradient
+    same = torch.ones(3, 2, 4, requires_grad=True)
+    Disagreement.apply(same).sum().backward()
+    assert torch.equal(same.grad, torch.zeros_like(same))
+
+
 # --- RND ------------------------------------------------------------------------------------
 
 
@@ -175,3 +192,4 @@ def test_sb3_wrapper_state_dict_round_trip(tmp_path):
     assert np.array_equal(copy.bonus(obs), venv.bonus(obs))
     assert copy.steps == 2 and np.array_equal(copy.intrinsic_return, venv.intrinsic_return)
     assert copy.return_rms.var == venv.return_rms.var
+
