@@ -9,9 +9,12 @@ A full update is what the loop does every ``train_every`` env steps: one MAE ste
 ``batch x length`` sequences (random data of the env's shapes: the cost does not depend on the
 values). Two paths are timed in the same run, on the same weights' shapes:
 
-- straightforward: fp32, the Plan2Explore ensemble as a Python loop over its members;
+- straightforward: fp32, the Plan2Explore ensemble as a Python loop over its members, every
+  batch in one piece;
 - package: bf16 autocast (AMX on a CPU, tensor cores on a GPU), the ensemble as one batched
-  matmul per layer.
+  matmul per layer, and (``paper`` preset) big batches in chunks that keep temporaries small
+  (``frame_chunk``, ``imag_chunk``: on a CPU, fresh GB-sized tensors cost more in page faults
+  than in arithmetic).
 
 It also prints the replay buffer's bytes per stored transition against the raw bytes of one
 observation (two 64x64 RGB views, 10-D proprio, 384-D instruction embedding), measured on
@@ -132,7 +135,9 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"device {args.device}, {args.threads} torch threads, best of {args.repeats}")
     for name in args.presets:
-        naive = get_config(name, bf16=False, vectorized_ensemble=False)
+        naive = get_config(
+            name, bf16=False, vectorized_ensemble=False, frame_chunk=0, imag_chunk=0
+        )
         fast = get_config(name, bf16=True, vectorized_ensemble=True)
         t_naive = seconds_per_update(naive, args.device, args.repeats)
         t_fast = seconds_per_update(fast, args.device, args.repeats)

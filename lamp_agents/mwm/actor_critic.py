@@ -23,13 +23,14 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable
+from functools import partial
 
 import torch
 from torch import nn
 
 from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.world_model import RSSM, State, WorldModel, stack_states
-from lamp_agents.nets import Optimizer, StreamNorm, frozen, mlp
+from lamp_agents.nets import Optimizer, StreamNorm, chunked, frozen, mlp
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 """``(feat [H+1, N, F], action [H+1, N, A]) -> reward [H, N]`` of imagined states 1..H."""
@@ -87,7 +88,11 @@ class Actor(nn.Module):
         self.min_std = config.actor_min_std
 
     def forward(self, feat: torch.Tensor) -> TruncNormal:
-        mean, std = self.net(feat).float().chunk(2, -1)
+        return self.distribution(self.net(feat))
+
+    def distribution(self, net_out: torch.Tensor) -> TruncNormal:
+        """The policy from the network's raw output (so the network can run in chunks)."""
+        mean, std = net_out.float().chunk(2, -1)
         return TruncNormal(torch.tanh(mean), 2 * torch.sigmoid(std / 2) + self.min_std)
 
 
@@ -156,22 +161,33 @@ class ActorCritic(nn.Module):
     ) -> dict[str, float]:
         """One actor and one critic step from the posteriors ``start`` (flat [N])."""
         c = self.config
+        # Everything after the rollout acts on each start state's trajectory alone, so it runs
+        # ``imag_chunk`` start states at a time (dim 1 of the [H+1, N, ...] tensors).
+        per_start = partial(chunked, chunk=c.imag_chunk, dim=1)
         with frozen(world_model):  # the actor's loss flows through, not into, the model
             states, actions = self.imagine(world_model.rssm, start, lang)
             feat = RSSM.feat(states)
-            reward = self.reward_norm(reward_fn(feat, actions).float())
-            discount = c.discount * world_model.discount(feat[1:])
+            inputs = self.inputs(feat, lang)
+
+            def targets(feat, actions, inputs):
+                """Rewards and discounts of states 1..H, slow-critic values of 0..H."""
+                return (
+                    reward_fn(feat, actions).float(),
+                    c.discount * world_model.discount(feat[1:]),
+                    self.slow_critic(inputs).squeeze(-1).float(),
+                )
+
+            reward, discount, value = per_start(targets, feat, actions, inputs)
+            reward = self.reward_norm(reward)
             first = (1.0 - is_terminal.float()).unsqueeze(0)
             weight = torch.cumprod(torch.cat([first, discount[:-1]], 0), 0).detach()
-            inputs = self.inputs(feat, lang)
-            value = self.slow_critic(inputs).squeeze(-1).float()
             returns = lambda_returns(reward, value, discount, c.discount_lambda)
-            policy = self.actor(inputs[:-1].detach())
+            policy = self.actor.distribution(per_start(self.actor.net, inputs[:-1].detach()))
             objective = self._objective(policy, actions[1:], returns, value[:-1])
             entropy = policy.entropy()
             actor_loss = -(weight * (objective + c.actor_entropy * entropy)).mean()
             metrics = self.actor_opt.step(actor_loss)
-        critic_pred = self.critic(inputs[:-1].detach()).squeeze(-1).float()
+        critic_pred = per_start(self.critic, inputs[:-1].detach()).squeeze(-1).float()
         critic_loss = (weight * (critic_pred - returns.detach()).pow(2)).mean()
         metrics |= self.critic_opt.step(critic_loss)
         self.updates += 1

@@ -35,7 +35,7 @@ from lamp_agents.mwm.actor_critic import ActorCritic
 from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.mae import MaskedAutoencoder
 from lamp_agents.mwm.world_model import RSSM, State, WorldModel
-from lamp_agents.nets import Optimizer, StreamNorm, frozen
+from lamp_agents.nets import Optimizer, StreamNorm, chunk_slices, chunked, frozen
 
 PolicyState = tuple[State, torch.Tensor] | None  # (RSSM state, previous action) of one env
 
@@ -191,21 +191,30 @@ class MWMAgent(nn.Module):
     def tokens(self, images: torch.Tensor, mae_state: torch.Tensor) -> torch.Tensor:
         """The frozen MAE's tokens of ``[..., V, H, W, 3]`` frames (the WM's input and target)."""
         lead = images.shape[:-4]
+        frames, state = images.flatten(0, len(lead) - 1), mae_state.flatten(0, -2)
         with torch.no_grad(), self.autocast():
-            tokens = self.mae.features(images.flatten(0, len(lead) - 1), mae_state.flatten(0, -2))
+            tokens = chunked(self.mae.features, frames, state, chunk=self.config.frame_chunk)
         return tokens.float().unflatten(0, lead)
 
     # --- updates ---------------------------------------------------------------------------
 
     def train_mae(self, batch: Mapping[str, np.ndarray]) -> dict[str, float]:
-        """One MAE step on a ``[B, T]`` batch (frames flattened)."""
+        """One MAE step on a ``[B, T]`` batch (frames flattened), its gradient accumulated over
+        micro-batches of ``frame_chunk`` frames (the same gradient: the loss is a mean over
+        frames that each count alike)."""
         data = self.to_torch(batch)
+        images, state = data["images"].flatten(0, 1), data["mae_state"].flatten(0, 1)
         reward = data[self.reward_key].float().flatten()
-        with self.autocast():
-            loss, metrics = self.mae.loss(
-                data["images"].flatten(0, 1), data["mae_state"].flatten(0, 1), reward
-            )
-        return metrics | self.mae_opt.step(loss)
+        metrics: dict[str, float] = {}
+        for part in chunk_slices(images, self.config.frame_chunk):
+            weight = (part.stop - part.start) / len(images)
+            with self.autocast():
+                loss, parts = self.mae.loss(images[part], state[part], reward[part])
+            self.mae_opt.backward(weight * loss)
+            parts["mae_loss"] = loss.item()
+            for key, value in parts.items():
+                metrics[key] = metrics.get(key, 0.0) + weight * value
+        return metrics | self.mae_opt.apply()
 
     def train_step(self, batch: Mapping[str, np.ndarray]) -> dict[str, float]:
         """World model, exploration and actor-critic on a ``[B, T]`` batch of sequences."""

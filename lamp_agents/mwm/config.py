@@ -99,6 +99,13 @@ class MWMConfig:
     log_every: int = 1_000
     bf16: bool = True  # autocast the networks' forward passes (CPU AMX or GPU)
     vectorized_ensemble: bool = True
+    # Big batches in chunks on a CPU (``lamp_agents.nets.chunked``; 0 = all at once): frames
+    # for the ViTs (MAE steps as accumulated micro-batches), start states for the imagined
+    # rollouts' heads and Plan2Explore ensemble. The same update, cut up: with them a paper-size
+    # update went from ~120 s to 48 s on a 2-core CPU (fresh GB-sized temporaries cost more in
+    # page faults than in arithmetic).
+    frame_chunk: int = 64
+    imag_chunk: int = 128
     compile: bool = False  # torch.compile the big networks (GPU; minutes to start on a CPU)
 
     def __post_init__(self) -> None:
@@ -110,6 +117,11 @@ class MWMConfig:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.actor_grad not in ("dynamics", "reinforce", "both"):
             raise ValueError(f"actor_grad must be dynamics|reinforce|both, got {self.actor_grad}")
+        if self.imag_chunk and self.p2e_norm_momentum != 1.0:
+            raise ValueError(
+                "p2e_norm_momentum must be the paper's 1.0 (a fixed scale) when imag_chunk is set:"
+                " a running normaliser would update once per chunk; set imag_chunk=0"
+            )
         if self.rnd_image_key not in self.camera_keys:
             raise ValueError(f"rnd_image_key {self.rnd_image_key!r} is not in {self.camera_keys}")
         if self.image_size % self.mae_patch_size:
@@ -165,6 +177,8 @@ PRESETS: dict[str, MWMConfig] = {
         mae_length=8,
         batch=16,
         length=16,
+        frame_chunk=0,  # its batches are small: chunks would only add overhead
+        imag_chunk=0,
         checkpoint_every=2_000,
         eval_every=3_000,
         eval_episodes=2,
@@ -213,6 +227,8 @@ PRESETS: dict[str, MWMConfig] = {
         eval_episodes=1,
         log_every=20,
         bf16=False,
+        frame_chunk=0,
+        imag_chunk=0,
     ),
 }
 

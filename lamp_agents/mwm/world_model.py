@@ -27,7 +27,7 @@ from torch import nn
 
 from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.vit import Transformer
-from lamp_agents.nets import mlp, symexp, symlog
+from lamp_agents.nets import chunked, mlp, symexp, symlog
 
 State = dict[str, torch.Tensor]  # "deter" [.., D], "stoch" [.., S*K] one-hot, "logits" [.., S, K]
 
@@ -192,6 +192,10 @@ class WorldModel(nn.Module):
         self.discount_head = mlp(feat, config.head_layers, 1)
         self.proprio_head = mlp(feat, config.head_layers, proprio_dim)
 
+    def _feature_error(self, feat: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        """Per frame: the mean squared error of the decoded tokens."""
+        return (self.decoder(feat).float() - tokens.float()).pow(2).mean(dim=(-1, -2))
+
     def reward(self, feat: torch.Tensor) -> torch.Tensor:
         """The reward head's prediction, back from symlog space."""
         return symexp(self.reward_head(feat).squeeze(-1).float())
@@ -211,10 +215,13 @@ class WorldModel(nn.Module):
     ) -> tuple[torch.Tensor, State, dict[str, float]]:
         """The world-model loss on ``[B, T]`` sequences; returns the posteriors for imagination."""
         c = self.config
-        embed = self.encoder(tokens)
+        frames = tokens.flatten(0, 1)
+        embed = chunked(self.encoder, frames, chunk=c.frame_chunk).unflatten(0, tokens.shape[:2])
         post, prior = self.rssm.observe(embed, action, is_first)
         feat = self.rssm.feat(post)
-        feature_loss = (self.decoder(feat).float() - tokens.float()).pow(2).mean()
+        feature_loss = chunked(
+            self._feature_error, feat.flatten(0, 1), frames, chunk=c.frame_chunk
+        ).mean()
         reward_loss = (self.reward_head(feat).squeeze(-1).float() - symlog(reward)).pow(2).mean()
         discount_loss = F.binary_cross_entropy_with_logits(
             self.discount_head(feat).squeeze(-1).float(), 1.0 - is_terminal.float()

@@ -110,6 +110,41 @@ def test_mae_updates_lower_its_loss():
     assert np.mean(last) < np.mean(first)
 
 
+
+def _same_parameters(a: torch.nn.Module, b: torch.nn.Module, atol: float) -> bool:
+    return all(
+        torch.allclose(x, y, atol=atol)
+        for x, y in zip(a.parameters(), b.parameters(), strict=True)
+    )
+
+
+def test_chunked_updates_are_the_one_piece_updates():
+    """frame_chunk / imag_chunk only change how the work is cut up, not the update."""
+    chunked_config = get_config("tiny", frame_chunk=5, imag_chunk=3)
+    whole, chunked = _agent(seed=3), _agent(chunked_config, seed=3)
+    batch = _batch(np.random.default_rng(4), 4, 8)
+    metrics = []
+    for agent in (whole, chunked):
+        torch.manual_seed(5)
+        metrics.append(agent.train_step(batch))
+    assert metrics[1] == pytest.approx(metrics[0], rel=1e-4, abs=1e-6)
+    for part in ("world_model", "actor_critic", "explorer"):
+        assert _same_parameters(whole.parts()[part], chunked.parts()[part], atol=1e-6), part
+    assert not _same_parameters(whole.mae, _agent(seed=4).mae, atol=1e-6)  # the check can fail
+    # MAE steps accumulate micro-batches: with the same masks, the same step
+    visible = whole.mae._sample_visible(1, whole.device)
+    for agent in (whole, chunked):
+        agent.mae._sample_visible = lambda batch, device: visible.expand(batch, -1)
+        metrics.append(agent.train_mae(batch))
+    assert metrics[3] == pytest.approx(metrics[2], rel=1e-4)
+    assert _same_parameters(whole.mae, chunked.mae, atol=1e-5)  # Adam: g / (|g| + eps)
+
+
+def test_chunked_imagination_needs_the_fixed_intrinsic_scale():
+    with pytest.raises(ValueError, match="p2e_norm_momentum"):
+        get_config("tiny", imag_chunk=3, p2e_norm_momentum=0.99)
+    get_config("tiny", imag_chunk=0, p2e_norm_momentum=0.99)
+
 def test_rnd_exploration_mixes_its_bonus_into_the_training_reward():
     # RND's Nature-CNN needs 36 px or more
     config = get_config("tiny", exploration="rnd", alpha=0.9, image_size=64, mae_patch_size=16)
