@@ -1,19 +1,22 @@
 """``lamp``: the command line of the LAMP agents (``lamp --help`` lists the subcommands).
 
-    lamp experiment --preset quick   # the whole comparison in minutes -> lamp_runs/quick
-    lamp experiment --preset small --tasks LampReachTarget-v0 LampPickAndLift-v0 --seeds 0 1
-    lamp plot --logdir lamp_runs/small
-    lamp pretrain --preset small --steps 30000 --logdir runs/pretrain      # the MWM agent
-    lamp finetune --checkpoint runs/pretrain/checkpoint.pt --env LampPickUpCup-v0 --logdir runs/ft
+lamp experiment --preset quick   # the whole comparison in minutes -> lamp_runs/quick
+lamp experiment --preset small --tasks LampReachTarget-v0 LampPickAndLift-v0 --seeds 0 1
+lamp plot --logdir lamp_runs/small
+lamp train --env LampReachTarget-v0 --steps 40000 --logdir runs/reach  # feature-SAC
+lamp pretrain --steps 30000 --logdir runs/pre --set alpha=0.9
+lamp finetune --checkpoint runs/pre --env LampPushButton-v0 --logdir runs/push
+lamp pretrain --agent mwm --preset small --steps 30000 --logdir runs/mwm_pre  # the MWM agent
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import importlib
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS, default_logdir
-from lamp_agents.mwm.commands import add_commands as add_mwm_commands
 
 DEFAULT_PRESET = "quick"
 
@@ -61,11 +64,62 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+AGENTS: dict[str, str] = {
+    "feature-sac": "lamp_agents.feature_sac.commands",
+    "mwm": "lamp_agents.mwm.commands",
+}
+DEFAULT_AGENT = "feature-sac"
+AGENT_PRESETS = (
+    "agent presets (network sizes and schedule; --set FIELD=VALUE changes any field): "
+    "feature-sac: default, tiny; mwm: paper, small (its default), tiny"
+)
+
+
+def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any], int]:
+    """The handler of ``lamp NAME``: the chosen agent's own function, usage errors as exit 2."""
+
+    def handler(args: argparse.Namespace) -> int:
+        module = importlib.import_module(AGENTS[args.agent])
+        try:
+            return getattr(module, name)(args)
+        except (ValueError, FileNotFoundError, FileExistsError) as error:
+            parser.error(str(error))
+
+    return handler
+
+
+def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
+    """What every agent command takes: the agent, its config, the run's settings."""
+    from lamp_rewards import MODEL_LOADERS
+
+    parser.add_argument("--agent", default=DEFAULT_AGENT, choices=list(AGENTS))
+    parser.add_argument("--preset", help="the agent's preset (see below)")
+    parser.add_argument(
+        "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override config fields"
+    )
+    parser.add_argument("--steps", type=int, default=steps, help="env steps in all")
+    parser.add_argument("--logdir", required=True, help="the run's folder")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
+    parser.add_argument(
+        "--reward-model",
+        default="builtin",
+        choices=sorted(MODEL_LOADERS),
+        help="the VLM that rewards pretraining and embeds instructions",
+    )
+    parser.add_argument("--reward-checkpoint", help="local weights for r3m / clip-zest / video")
+    parser.add_argument("--max-episode-steps", type=int, help="override the env's 150")
+    parser.add_argument(
+        "--eval-every", type=int, default=5_000, help="feature-sac: env steps per evaluation"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lamp",
-        description="LAMP agents: the MWM agent's pretraining and finetuning, the SB3 "
-        "pretraining comparison and its plots.",
+        description="LAMP agents: training, pretraining and finetuning (feature-SAC, the "
+        "default, or MWM), the pretraining comparison and its plots.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -99,7 +153,56 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--logdir", default=default_logdir(DEFAULT_PRESET))
     plot.set_defaults(handler=_plot)
 
-    add_mwm_commands(sub)  # pretrain, finetune, curves
+    train = sub.add_parser(
+        "train",
+        help="train an agent from scratch on a downstream task",
+        description="Every part of the agent trained on the task's shaped reward; greedy "
+        "evaluations on layouts no training episode used.",
+        epilog=AGENT_PRESETS,
+    )
+    train.add_argument("--env", required=True, help="a downstream lamp env id")
+    _run_arguments(train, steps=40_000)
+
+    pre = sub.add_parser(
+        "pretrain",
+        help="pretrain an agent with VLM rewards and novelty",
+        description="Language-conditioned pretraining on LampPretrain-v0, reward "
+        "alpha * r_novelty + (1 - alpha) * r_LAMP (alpha, the novelty kind: config fields).",
+        epilog=AGENT_PRESETS,
+    )
+    pre.add_argument("--env", default="LampPretrain-v0")
+    pre.add_argument("--prompt-style", type=int, default=2, help="the paper's style 1-6")
+    _run_arguments(pre, steps=30_000)
+
+    fin = sub.add_parser(
+        "finetune",
+        help="finetune a pretrained agent on a downstream task",
+        description="Finetune every part on the task's shaped reward except the critic, which "
+        "is linear-probed; the networks' sizes are the checkpoint's.",
+        epilog=AGENT_PRESETS,
+    )
+    fin.add_argument(
+        "--checkpoint", required=True, help="feature-sac: a pretraining logdir; mwm: its .pt"
+    )
+    fin.add_argument("--env", required=True, help="a downstream lamp env id")
+    fin.add_argument("--instruction", help="condition on this (default: the task's first)")
+    fin.add_argument(
+        "--tune-instruction",
+        type=int,
+        default=0,
+        metavar="N",
+        help="pick the best zero-shot of the task's first N instructions",
+    )
+    _run_arguments(fin, steps=20_000)
+    for name, command in (("train", train), ("pretrain", pre), ("finetune", fin)):
+        command.set_defaults(handler=_agent_command(name, command))
+
+    curves = sub.add_parser("curves", help="plot the learning curves of MWM runs")
+    curves.add_argument("logdirs", nargs="+", help="pretrain / finetune logdirs")
+    curves.add_argument("--out", default="curves.png", help="the PNG to write")
+    curves.add_argument("--window", type=int, default=5, help="episodes per moving average")
+    curves.add_argument("--title")
+    curves.set_defaults(handler=_agent_command("curves", curves), agent="mwm")
     return parser
 
 

@@ -2,12 +2,14 @@
 
 from lamp_rewards.models import MODEL_LOADERS, RewardModel, load_reward_model
 from lamp_rewards.wrappers import (
+    LANG_KEY,
     LanguageRewardWrapper,
     VectorLanguageRewardWrapper,
     relabel_episode,
 )
 
 __all__ = [
+    "LANG_KEY",
     "MODEL_LOADERS",
     "LanguageRewardWrapper",
     "RewardModel",

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
@@ -120,12 +120,23 @@ def check_spaces(path: str | PathLike, venv: VecEnv) -> None:
         )
 
 
-def freeze_critic_body(model: PPO) -> list[str]:
-    """Freeze the critic's body (see the module docs); return the frozen parameters' names."""
+def freeze_critic_body(model: PPO | SAC) -> list[str]:
+    """The paper's critic linear probe: freeze the critic's body, keep its output layer
+    trainable; return the frozen parameters' names.
+
+    PPO: the value MLP body (and its own features extractor, see the module docs). SAC: the
+    critic's features extractor and every layer of each Q-network but the last (the target
+    networks follow by Polyak averaging).
+    """
     policy = model.policy
-    bodies: list[nn.Module] = [policy.mlp_extractor.value_net]
-    if not policy.share_features_extractor:
-        bodies.append(policy.vf_features_extractor)
+    if isinstance(model, SAC):
+        bodies: list[nn.Module] = [q_net[:-1] for q_net in policy.critic.q_networks]
+        if not policy.share_features_extractor:
+            bodies.append(policy.critic.features_extractor)
+    else:
+        bodies = [policy.mlp_extractor.value_net]
+        if not policy.share_features_extractor:
+            bodies.append(policy.vf_features_extractor)
     frozen = {id(p) for body in bodies for p in body.parameters()}
     for body in bodies:
         body.requires_grad_(False)  # grads stay None, so Adam leaves these weights alone

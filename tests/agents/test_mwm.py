@@ -244,7 +244,8 @@ def test_env_with_other_image_size_is_refused():
 
 
 def _cli(*args: str) -> list[str]:
-    return [*args, "--preset", "tiny", "--max-episode-steps", str(EPISODE), "--no-progress"]
+    return [*args, "--agent", "mwm", "--preset", "tiny", "--max-episode-steps", str(EPISODE),
+            "--no-progress"]
 
 
 def test_pretrain_then_finetune_through_the_cli(tmp_path, capsys):
@@ -255,7 +256,7 @@ def test_pretrain_then_finetune_through_the_cli(tmp_path, capsys):
     episode = replay.sample(1, EPISODE + 1)
     assert {"reward", "vlm_reward", "lang_embedding"} <= set(episode)
     assert (pre / "metrics.csv").read_text().count("train") >= 1
-    args = ["finetune", "--checkpoint", str(pre / "checkpoint.pt"), "--env",
+    args = ["finetune", "--agent", "mwm", "--checkpoint", str(pre / "checkpoint.pt"), "--env",
             "LampReachTarget-v0", "--steps", "36", "--logdir", str(fin), "--tune-instruction", "2",
             "--max-episode-steps", str(EPISODE), "--no-progress"]
     assert main(args) == 0
@@ -275,15 +276,15 @@ def test_moving_average():
 
 def test_cli_errors_are_clear(tmp_path, capsys):
     with pytest.raises(SystemExit):
-        main(["finetune", "--checkpoint", str(tmp_path / "none.pt"), "--env",
+        main(["finetune", "--agent", "mwm", "--checkpoint", str(tmp_path / "none.pt"), "--env",
               "LampReachTarget-v0", "--logdir", str(tmp_path / "f")])
     assert "no MWM checkpoint" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        main(["pretrain", "--preset", "huge", "--logdir", str(tmp_path / "p")])
+        main(["pretrain", "--agent", "mwm", "--preset", "huge", "--logdir", str(tmp_path / "p")])
     checkpoint = save_checkpoint(tmp_path / "tiny.pt", _agent())
     with pytest.raises(SystemExit):
-        main(["finetune", "--checkpoint", str(checkpoint), "--preset", "small", "--env",
-              "LampReachTarget-v0", "--logdir", str(tmp_path / "f")])
+        main(["finetune", "--agent", "mwm", "--checkpoint", str(checkpoint), "--preset", "small",
+              "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "f")])
     assert "pretrained with preset 'tiny', not 'small'" in capsys.readouterr().err
 
 

@@ -1,0 +1,74 @@
+"""``lamp train|pretrain|finetune --agent feature-sac``: the feature-SAC agent's commands.
+
+    lamp train --env LampReachTarget-v0 --steps 40000 --logdir runs/reach
+    lamp pretrain --steps 30000 --logdir runs/pre --set alpha=0.9 novelty=p2e
+    lamp finetune --checkpoint runs/pre --env LampPushButton-v0 --logdir runs/push
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
+from lamp_agents.settings import parse_assignments
+
+
+def _config(args: argparse.Namespace) -> FeatureSACConfig:
+    overrides = parse_assignments(FeatureSACConfig, args.set)
+    if args.max_episode_steps is not None:
+        overrides["max_episode_steps"] = args.max_episode_steps
+    return get_config(args.preset or "default", **overrides)
+
+
+def _report(logdir: str) -> int:
+    from pathlib import Path
+
+    rows = (Path(logdir) / "curve.csv").read_text().splitlines()
+    header, last = rows[0].split(","), rows[-1].split(",")
+    print(f"{logdir}: last evaluation " + json.dumps(dict(zip(header, last, strict=True))))
+    return 0
+
+
+def train(args: argparse.Namespace) -> int:
+    from lamp_agents.feature_sac.train import train_from_scratch
+
+    train_from_scratch(
+        args.env, _config(args), args.steps, args.logdir, seed=args.seed,
+        eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
+    )  # fmt: skip
+    return _report(args.logdir)
+
+
+def pretrain(args: argparse.Namespace) -> int:
+    from lamp_agents.feature_sac.train import PRETRAIN_ENV_ID
+    from lamp_agents.feature_sac.train import pretrain as run
+
+    if args.env != PRETRAIN_ENV_ID:
+        raise ValueError(f"feature-SAC pretrains on {PRETRAIN_ENV_ID} only, not {args.env!r}")
+    run(
+        _config(args), args.steps, args.logdir, seed=args.seed, prompt_style=args.prompt_style,
+        reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
+        eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
+    )  # fmt: skip
+    return _report(args.logdir)
+
+
+def finetune(args: argparse.Namespace) -> int:
+    from lamp_agents.feature_sac.train import finetune as run
+
+    if args.preset is not None:
+        raise ValueError("feature-SAC finetuning takes the pretraining's config: use --set")
+    overrides = parse_assignments(FeatureSACConfig, args.set)
+    if args.max_episode_steps is not None:
+        overrides["max_episode_steps"] = args.max_episode_steps
+    run(
+        args.checkpoint, args.env, args.steps, args.logdir, seed=args.seed,
+        instruction=args.instruction, tune_instruction=args.tune_instruction,
+        eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
+        **overrides,
+    )  # fmt: skip
+    return _report(args.logdir)
+
+
+__all__ = ["finetune", "pretrain", "train"]

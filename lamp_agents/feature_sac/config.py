@@ -1,0 +1,93 @@
+"""Hyperparameters of the feature-SAC agent, in one dataclass, and its named presets.
+
+The defaults are SAC's usual ones (Haarnoja et al. 2018; stable-baselines3's, with a larger
+batch) on frozen features; ``PRESETS`` only change what a CPU budget needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+NOVELTIES = ("p2e", "rnd")
+
+
+@dataclass(frozen=True)
+class FeatureSACConfig:
+    """The agent's sizes and schedule (an experiment's step budgets live elsewhere)."""
+
+    encoder: str = "builtin"  # a lamp_rewards model name: its frame tower gives the features
+    encoder_checkpoint: str | None = None
+    net_arch: tuple[int, ...] = (256, 256)
+    lang_dim: int = 32  # the instruction embedding's learned projection, per network
+    learning_rate: float = 3e-4
+    buffer_size: int = 300_000
+    batch_size: int = 256
+    learning_starts: int = 1_000  # random actions before the first update
+    gamma: float = 0.99
+    tau: float = 0.005
+    train_freq: int = 1  # env steps per update round
+    gradient_steps: int = 1  # updates per round
+    ent_coef: str | float = "auto"
+    n_envs: int = 1
+    max_episode_steps: int = 150  # the envs' own episode length
+    eval_episodes: int = 20  # greedy episodes on layouts no training episode used
+    # Pretraining's novelty term on the features (see lamp_agents.feature_sac.novelty).
+    novelty: str = "p2e"  # "p2e" (ensemble disagreement) or "rnd"
+    novelty_members: int = 5
+    novelty_hidden: tuple[int, ...] = (256, 256)
+    alpha: float = 0.9  # r = alpha * r_novelty + (1 - alpha) * r_LAMP
+
+    def sac_kwargs(self) -> dict[str, Any]:
+        """The arguments of ``stable_baselines3.SAC`` these fields set, but the network sizes
+        (:meth:`policy_kwargs`), which a loaded agent keeps."""
+        return {
+            "learning_rate": self.learning_rate,
+            "buffer_size": self.buffer_size,
+            "batch_size": self.batch_size,
+            "learning_starts": self.learning_starts,
+            "gamma": self.gamma,
+            "tau": self.tau,
+            "train_freq": self.train_freq,
+            "gradient_steps": self.gradient_steps,
+            "ent_coef": self.ent_coef,
+        }
+
+    def policy_kwargs(self) -> dict[str, Any]:
+        """SB3's ``policy_kwargs``: the networks, their input layer, the fused Adam kernel."""
+        from lamp_agents.feature_sac.policy import FeatureLanguageExtractor
+
+        return {
+            "net_arch": list(self.net_arch),
+            "features_extractor_class": FeatureLanguageExtractor,
+            "features_extractor_kwargs": {"lang_dim": self.lang_dim},
+            "optimizer_kwargs": {"fused": True},
+        }
+
+
+PRESETS: dict[str, FeatureSACConfig] = {
+    "default": FeatureSACConfig(),
+    # Tests and smoke runs: a tiny buffer and network, updates from the 50th step.
+    "tiny": FeatureSACConfig(
+        net_arch=(32, 32),
+        buffer_size=2_000,
+        batch_size=32,
+        learning_starts=50,
+        novelty_members=2,
+        novelty_hidden=(32,),
+        eval_episodes=2,
+    ),
+}
+
+
+def get_config(preset: str = "default", **overrides: Any) -> FeatureSACConfig:
+    """A preset with fields replaced; unknown preset or field names raise a ``ValueError``."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown feature-SAC preset {preset!r}; choose from {sorted(PRESETS)}")
+    try:
+        return replace(PRESETS[preset], **overrides)
+    except TypeError as error:
+        raise ValueError(f"bad FeatureSACConfig field: {error}") from error
+
+
+__all__ = ["NOVELTIES", "PRESETS", "FeatureSACConfig", "get_config"]

@@ -1,0 +1,411 @@
+"""Training the feature-SAC agent: from scratch on a task, LAMP pretraining, and finetuning,
+each with greedy evaluation on held-out layouts.
+
+The agent is stable-baselines3's SAC with its ``MultiInputPolicy`` on
+``{features, state, lang_embedding}``: the frozen features of both camera views
+(:class:`~lamp_agents.feature_sac.features.FrozenFeatureVecEnv`), the 10-D proprio and an
+instruction's text embedding. A logdir holds ``config.json`` (the agent's config and the run's
+settings), ``curve.csv`` (one row per evaluation) and ``model.zip`` (the SB3 agent; SB3 files
+are pickles: load only your own).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import asdict, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv
+from tqdm import tqdm
+
+import lamp_envs
+from lamp_agents.feature_sac.config import NOVELTIES, FeatureSACConfig, get_config
+from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
+from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+from lamp_agents.sb3.finetune import condition_on_instruction, freeze_critic_body
+from lamp_agents.sb3.language import LanguageRewardVecWrapper
+from lamp_agents.sb3.rnd import RNDRewardWrapper
+from lamp_rewards import RewardModel, load_reward_model
+
+# Evaluation layouts: reset seeds far above any training env's (training envs are seeded
+# ``seed + rank`` once, then draw layouts from their own generator).
+EVAL_SEED_BASE = 2_000_000_000
+PRETRAIN_ENV_ID = "LampPretrain-v0"
+MODEL_FILE = "model.zip"
+CURVE_COLUMNS = ("step", "success_rate", "return", "eval_return", "seconds")
+
+
+class Models:
+    """The frozen models a run uses, each loaded once: the feature encoder (the config's) and
+    the language model (``reward_model``: LAMP's reward and the instruction embeddings)."""
+
+    def __init__(
+        self,
+        config: FeatureSACConfig,
+        reward_model: str = "builtin",
+        reward_checkpoint: str | None = None,
+        device: str | None = None,
+    ) -> None:
+        self.encoder = load_reward_model(config.encoder, config.encoder_checkpoint, device)
+        same = (reward_model, reward_checkpoint) == (config.encoder, config.encoder_checkpoint)
+        self.language: RewardModel = (
+            self.encoder if same else load_reward_model(reward_model, reward_checkpoint, device)
+        )
+        self.settings = {"reward_model": reward_model, "reward_checkpoint": reward_checkpoint}
+
+
+def make_task_venv(
+    env_id: str,
+    config: FeatureSACConfig,
+    models: Models,
+    seed: int,
+    n_envs: int | None = None,
+    instruction: str | None = None,
+) -> VecEnv:
+    """``env_id`` (shaped reward) conditioned on one instruction (default: the task's first),
+    images turned into features."""
+    venv = make_vec_env(
+        env_id,
+        n_envs=config.n_envs if n_envs is None else n_envs,
+        seed=seed,
+        env_kwargs={"reward_type": "shaped", "max_episode_steps": config.max_episode_steps},
+    )
+    venv = condition_on_instruction(venv, model=models.language, instruction=instruction)
+    return FrozenFeatureVecEnv(venv, models.encoder)
+
+
+def make_pretrain_venv(
+    config: FeatureSACConfig,
+    models: Models,
+    seed: int,
+    prompt_style: int = 2,
+    n_envs: int | None = None,
+    novelty: bool = True,
+) -> VecEnv:
+    """``LampPretrain-v0`` with reward ``alpha * r_novelty + (1 - alpha) * r_LAMP``.
+
+    The LAMP term is the language model's reward for a prompt sampled per episode
+    (:class:`~lamp_agents.sb3.language.LanguageRewardVecWrapper`, which also adds the prompt's
+    ``lang_embedding``); the novelty term is feature disagreement (``config.novelty == "p2e"``)
+    or RND on the front camera (``"rnd"``). ``novelty=False`` leaves it out (evaluation).
+    """
+    alpha = config.alpha
+    venv: VecEnv = make_vec_env(
+        PRETRAIN_ENV_ID,
+        n_envs=config.n_envs if n_envs is None else n_envs,
+        seed=seed,
+        env_kwargs={"max_episode_steps": config.max_episode_steps},
+    )
+    venv = LanguageRewardVecWrapper(
+        venv,
+        models.language,
+        prompt_style=prompt_style,
+        reward_mode="replace",
+        scale=1 - alpha,
+        seed=seed,
+    )
+    add_novelty = novelty and alpha > 0
+    if add_novelty and config.novelty == "rnd":
+        venv = RNDRewardWrapper(venv, reward_mode="add", scale=alpha, seed=seed)
+    venv = FrozenFeatureVecEnv(venv, models.encoder)
+    if add_novelty and config.novelty == "p2e":
+        venv = FeatureDisagreementVecEnv(
+            venv,
+            members=config.novelty_members,
+            hidden=config.novelty_hidden,
+            reward_mode="add",
+            scale=alpha,
+            seed=seed,
+        )
+    return venv
+
+
+def new_agent(config: FeatureSACConfig, venv: VecEnv, seed: int, device: str = "cpu") -> SAC:
+    """An untrained SAC of the config's sizes on ``venv``."""
+    return SAC(
+        "MultiInputPolicy",
+        venv,
+        seed=seed,
+        verbose=0,
+        device=device,
+        policy_kwargs=config.policy_kwargs(),
+        **config.sac_kwargs(),
+    )
+
+
+def evaluate(
+    agent: SAC, venv: VecEnv, episodes: int, seed_base: int = EVAL_SEED_BASE
+) -> dict[str, float]:
+    """Greedy success rate, mean return and mean ``info["eval_reward"]`` sum (the pretraining
+    env's reach-and-grasp score; 0 on tasks) over ``episodes`` layouts ``seed_base + i``."""
+    if venv.num_envs != 1:
+        raise ValueError("evaluate() runs one episode at a time: pass a 1-env VecEnv")
+    successes, returns, eval_returns = [], [], []
+    for episode in range(episodes):
+        venv.seed(seed_base + episode)
+        obs, total, eval_total, done = venv.reset(), 0.0, 0.0, False
+        while not done:
+            action, _ = agent.predict(obs, deterministic=True)
+            obs, reward, dones, infos = venv.step(action)
+            total, done = total + float(reward[0]), bool(dones[0])
+            eval_total += float(infos[0].get("eval_reward", 0.0))
+        successes.append(float(infos[0].get("is_success", False)))
+        returns.append(total)
+        eval_returns.append(eval_total)
+    return {
+        "success_rate": float(np.mean(successes)),
+        "return": float(np.mean(returns)),
+        "eval_return": float(np.mean(eval_returns)),
+    }
+
+
+class EvaluationCallback(BaseCallback):
+    """Every ``every`` env steps (and at the end): greedy evaluation, one ``curve.csv`` row."""
+
+    def __init__(self, venv: VecEnv, episodes: int, every: int, curve: Path, verbose: int) -> None:
+        super().__init__(verbose)
+        self.venv, self.episodes, self.every, self.curve = venv, episodes, every, curve
+        self.start = time.monotonic()
+        self.last_step = -1
+
+    def _evaluate(self) -> None:
+        if self.num_timesteps == self.last_step:
+            return
+        self.last_step = self.num_timesteps
+        scores = evaluate(self.model, self.venv, self.episodes)
+        row = {"step": self.num_timesteps, **scores, "seconds": time.monotonic() - self.start}
+        new = not self.curve.exists()
+        with self.curve.open("a", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=CURVE_COLUMNS)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self.verbose:
+            tqdm.write(
+                f"step {row['step']:>7}  success {row['success_rate']:.2f}  "
+                f"return {row['return']:8.2f}  {row['seconds']:6.0f} s"
+            )
+
+    def _on_step(self) -> bool:
+        if self.every > 0 and self.num_timesteps % self.every < self.training_env.num_envs:
+            self._evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._evaluate()
+
+
+class ProgressCallback(BaseCallback):
+    """One tqdm bar over the run's env steps."""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps, self.bar = steps, None
+
+    def _on_training_start(self) -> None:
+        self.bar = tqdm(total=self.steps, unit="step", dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+def _learn(
+    agent: SAC,
+    eval_venv: VecEnv,
+    config: FeatureSACConfig,
+    steps: int,
+    logdir: Path,
+    eval_every: int,
+    progress: bool,
+) -> SAC:
+    callbacks: list[BaseCallback] = [
+        EvaluationCallback(
+            eval_venv, config.eval_episodes, eval_every, logdir / "curve.csv", int(progress)
+        )
+    ]
+    if progress:
+        callbacks.append(ProgressCallback(steps))
+    agent.learn(total_timesteps=steps, callback=CallbackList(callbacks))
+    agent.save(logdir / MODEL_FILE)
+    return agent
+
+
+def _start(logdir: str | Path, config: FeatureSACConfig, steps: int, **settings: Any) -> Path:
+    """Check the settings, create ``logdir`` and save them with the agent's config."""
+    if config.novelty not in NOVELTIES:
+        raise ValueError(f"novelty must be one of {NOVELTIES}, got {config.novelty!r}")
+    if not 0.0 <= config.alpha <= 1.0:
+        raise ValueError(f"alpha must be in [0, 1], got {config.alpha}")
+    if steps <= 0:
+        raise ValueError(f"steps must be positive, got {steps}")
+    if config.max_episode_steps <= 0:
+        raise ValueError(f"max_episode_steps must be positive, got {config.max_episode_steps}")
+    logdir = Path(logdir)
+    if (logdir / MODEL_FILE).exists():
+        raise FileExistsError(f"{logdir} already holds a finished run ({MODEL_FILE})")
+    logdir.mkdir(parents=True, exist_ok=True)
+    (logdir / "curve.csv").unlink(missing_ok=True)  # an unfinished earlier attempt's rows
+    saved = {"agent": "feature-sac", "steps": steps, **settings, "config": asdict(config)}
+    (logdir / "config.json").write_text(json.dumps(saved, indent=2))
+    return logdir
+
+
+def _check_task(env_id: str) -> None:
+    if env_id not in lamp_envs.TASK_OF_ENV_ID or env_id == PRETRAIN_ENV_ID:
+        tasks = [e for e in lamp_envs.ENV_IDS if e != PRETRAIN_ENV_ID]
+        raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
+
+
+def train_from_scratch(
+    env_id: str,
+    config: FeatureSACConfig,
+    steps: int,
+    logdir: str | Path,
+    seed: int = 0,
+    eval_every: int = 5_000,
+    device: str = "cpu",
+    progress: bool = True,
+) -> SAC:
+    """SAC with every part trained (actor, both critics, temperature) on ``env_id``."""
+    _check_task(env_id)
+    logdir = _start(logdir, config, steps, kind="scratch", env_id=env_id, seed=seed)
+    models = Models(config, device=device)
+    venv = make_task_venv(env_id, config, models, seed)
+    eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, n_envs=1)
+    agent = new_agent(config, venv, seed, device)
+    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress)
+
+
+def pretrain(
+    config: FeatureSACConfig,
+    steps: int,
+    logdir: str | Path,
+    seed: int = 0,
+    prompt_style: int = 2,
+    reward_model: str = "builtin",
+    reward_checkpoint: str | None = None,
+    eval_every: int = 5_000,
+    device: str = "cpu",
+    progress: bool = True,
+) -> SAC:
+    """Language-conditioned SAC on ``LampPretrain-v0``'s mixed reward; the greedy evaluation
+    episodes (unseen scenes, sampled prompts) log the reach-and-grasp ``eval_return``."""
+    models = Models(config, reward_model, reward_checkpoint, device)
+    logdir = _start(
+        logdir, config, steps, kind="pretrain", env_id=PRETRAIN_ENV_ID, seed=seed,
+        prompt_style=prompt_style, **models.settings,
+    )  # fmt: skip
+    venv = make_pretrain_venv(config, models, seed, prompt_style)
+    eval_venv = make_pretrain_venv(
+        config, models, EVAL_SEED_BASE, prompt_style, n_envs=1, novelty=False
+    )
+    agent = new_agent(config, venv, seed, device)
+    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress)
+
+
+def choose_instruction(
+    agent: SAC,
+    env_id: str,
+    config: FeatureSACConfig,
+    models: Models,
+    candidates: int,
+    seed: int,
+) -> tuple[str, dict[str, float]]:
+    """The paper's appendix: of the task's first ``candidates`` instructions, the one whose
+    zero-shot greedy return (one training-seed layout, before finetuning) is highest."""
+    returns = {}
+    for instruction in lamp_envs.instructions(env_id)[:candidates]:
+        venv = make_task_venv(env_id, config, models, seed, n_envs=1, instruction=instruction)
+        returns[instruction] = evaluate(agent, venv, 1, seed_base=seed)["return"]
+        venv.close()
+    return max(returns, key=returns.__getitem__), returns
+
+
+def read_run(logdir: str | Path) -> dict[str, Any]:
+    """A feature-SAC logdir's saved settings, with its config as a :class:`FeatureSACConfig`."""
+    path = Path(logdir) / "config.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{logdir} holds no feature-SAC run (no config.json)")
+    saved = json.loads(path.read_text())
+    if saved.get("agent") != "feature-sac" or not isinstance(saved.get("config"), dict):
+        raise ValueError(f"{path} is not a feature-SAC run's config")
+    known = {f.name for f in fields(FeatureSACConfig)}
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"].items()}
+    saved["config"] = get_config("default", **{k: v for k, v in values.items() if k in known})
+    return saved
+
+
+def finetune(
+    pretrained: str | Path,
+    env_id: str,
+    steps: int,
+    logdir: str | Path,
+    seed: int = 0,
+    instruction: str | None = None,
+    tune_instruction: int = 0,
+    eval_every: int = 5_000,
+    device: str = "cpu",
+    progress: bool = True,
+    **overrides: Any,
+) -> SAC:
+    """A pretrained agent (its logdir) on ``env_id``'s shaped reward, conditioned on one fixed
+    instruction (the task's first, the one given, or the best of ``tune_instruction``).
+
+    Actor and temperature train fully; the critics are linear-probed (bodies frozen, output
+    layers trained), as in the paper. The replay buffer starts empty. ``overrides`` replace
+    config fields (the networks' sizes stay the checkpoint's). The instruction is embedded by
+    the pretraining's language model.
+    """
+    _check_task(env_id)
+    pretrained = Path(pretrained)
+    saved = read_run(pretrained)
+    if saved["kind"] != "pretrain":
+        raise ValueError(f"{pretrained} is a {saved['kind']} run, not a pretraining")
+    if not (pretrained / MODEL_FILE).is_file():
+        raise FileNotFoundError(f"{pretrained} has no {MODEL_FILE}: its pretraining did not end")
+    config = replace(saved["config"], **overrides)
+    models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
+    if instruction is None and tune_instruction > 1:
+        probe = make_task_venv(env_id, config, models, seed)
+        agent = SAC.load(pretrained / MODEL_FILE, env=probe, device=device)
+        instruction, _ = choose_instruction(agent, env_id, config, models, tune_instruction, seed)
+    instruction = instruction or lamp_envs.instructions(env_id)[0]
+    logdir = _start(
+        logdir, config, steps, kind="finetune", env_id=env_id, seed=seed,
+        instruction=instruction, pretrained=str(pretrained), **models.settings,
+    )  # fmt: skip
+    venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
+    agent = SAC.load(pretrained / MODEL_FILE, env=venv, device=device, **config.sac_kwargs())
+    freeze_critic_body(agent)
+    agent.set_random_seed(seed)
+    eval_venv = make_task_venv(
+        env_id, config, models, EVAL_SEED_BASE, n_envs=1, instruction=instruction
+    )
+    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress)
+
+
+__all__ = [
+    "EVAL_SEED_BASE",
+    "MODEL_FILE",
+    "Models",
+    "choose_instruction",
+    "evaluate",
+    "finetune",
+    "make_pretrain_venv",
+    "make_task_venv",
+    "new_agent",
+    "pretrain",
+    "read_run",
+    "train_from_scratch",
+]

@@ -1,0 +1,84 @@
+"""``--set FIELD=VALUE`` for any agent config dataclass: names checked against its fields,
+values parsed by each field's type, a clear error for anything else.
+
+    parse_assignments(MWMConfig, ["rssm_deter=512", "train_every=5", "model_optimizer.lr=1e-4"])
+    -> {"rssm_deter": 512, "train_every": 5, "model_optimizer": OptimizerConfig(lr=1e-4, ...)}
+
+Types understood: ``int``, ``float``, ``bool``, ``str``, ``X | None`` (``none``), ``str | float``
+(a number if it reads as one), ``tuple[int, ...]`` / ``tuple[str, ...]`` (comma-separated,
+empty for ``()``), and nested dataclasses (``field.subfield=value``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Sequence
+from typing import Any
+
+_TRUE, _FALSE = {"1", "true", "yes", "on"}, {"0", "false", "no", "off"}
+
+
+def _parse(text: str, kind: Any, name: str) -> Any:
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if origin in (typing.Union, types.UnionType):
+        if type(None) in args and text.lower() in {"none", "null"}:
+            return None
+        errors = []
+        # Numbers before strings, so "0.1" is a float for `str | float`.
+        for option in sorted((a for a in args if a is not type(None)), key=lambda a: a is str):
+            try:
+                return _parse(text, option, name)
+            except ValueError as error:
+                errors.append(str(error))
+        raise ValueError("; ".join(errors))
+    if origin is tuple:
+        item = args[0] if args else str
+        parts = [p.strip() for p in text.split(",") if p.strip()]
+        return tuple(_parse(p, item, name) for p in parts)
+    if kind is bool:
+        if text.lower() in _TRUE | _FALSE:
+            return text.lower() in _TRUE
+        raise ValueError(f"{name} must be true or false, got {text!r}")
+    if kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            raise ValueError(f"{name} must be {kind.__name__}, got {text!r}") from None
+    if kind is str:
+        return text
+    raise ValueError(f"{name} has a type ({kind}) that cannot be set from the command line")
+
+
+def parse_assignments(config_cls: type, assignments: Sequence[str]) -> dict[str, Any]:
+    """``["field=value", ...]`` -> ``{field: typed value}``, ready for ``dataclasses.replace``
+    on an instance of ``config_cls``; nested ``a.b=v`` replace ``b`` in the default of ``a``."""
+    hints = typing.get_type_hints(config_cls)
+    names = [f.name for f in dataclasses.fields(config_cls)]
+    defaults = {f.name: f.default for f in dataclasses.fields(config_cls)}
+    out: dict[str, Any] = {}
+    nested: dict[str, list[str]] = {}
+    for assignment in assignments:
+        name, sep, value = assignment.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"--set takes FIELD=VALUE, got {assignment!r}")
+        head, dot, rest = name.partition(".")
+        if head not in names:
+            raise ValueError(
+                f"{config_cls.__name__} has no field {head!r}; its fields: {', '.join(names)}"
+            )
+        if dot:
+            if not dataclasses.is_dataclass(hints[head]):
+                raise ValueError(f"{head} is not a nested config, so {name!r} cannot be set")
+            nested.setdefault(head, []).append(f"{rest}={value}")
+        else:
+            out[head] = _parse(value.strip(), hints[head], head)
+    for head, items in nested.items():
+        base = out.get(head, defaults[head])
+        out[head] = dataclasses.replace(base, **parse_assignments(hints[head], items))
+    return out
+
+
+__all__ = ["parse_assignments"]

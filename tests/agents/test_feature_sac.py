@@ -1,0 +1,186 @@
+"""The feature-SAC agent: frozen features in the replay, SAC's update, the paper's finetuning
+protocol (critic linear probe) and from-scratch training. Tiny networks, a few hundred steps."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.env_util import make_vec_env
+
+import lamp_envs  # noqa: F401
+from lamp_agents.cli import main
+from lamp_agents.feature_sac import train
+from lamp_agents.feature_sac.config import get_config
+from lamp_agents.feature_sac.features import FEATURES_KEY, FrozenFeatureVecEnv
+from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+
+warnings.filterwarnings("ignore", category=UserWarning)
+TINY = get_config("tiny", max_episode_steps=20)
+
+
+@pytest.fixture(scope="module")
+def models():
+    return train.Models(TINY)
+
+
+@pytest.fixture(scope="module")
+def encoder(models):
+    return models.encoder
+
+
+def critic_bodies(agent):
+    """Each Q-network's hidden layers, and the critic's input layer (language projection)."""
+    critic = agent.policy.critic
+    bodies = [*(q[:-1] for q in critic.q_networks), critic.features_extractor]
+    return [torch.cat([p.detach().flatten().clone() for p in b.parameters()]) for b in bodies]
+
+
+def critic_heads(agent):
+    return [q[-1].weight.detach().clone() for q in agent.policy.critic.q_networks]
+
+
+def test_stored_features_equal_a_fresh_encoding_of_the_same_frames(encoder):
+    def make():  # SAC reseeds its env with its own seed (sub-env i: seed + i)
+        kwargs = {"max_episode_steps": 4}
+        return make_vec_env("LampReachTarget-v0", n_envs=2, seed=3, env_kwargs=kwargs)
+
+    venv = FrozenFeatureVecEnv(make(), encoder)
+    assert FEATURES_KEY in venv.observation_space.spaces
+    assert "image_front" not in venv.observation_space.spaces
+    agent = train.new_agent(get_config("tiny", learning_starts=100), venv, seed=3)
+    agent.learn(10)  # 5 steps of 2 envs, random actions: one auto-reset in each env
+    buffer, raw = agent.replay_buffer, make()
+    raw.reset()
+    for t in range(5):
+        action = buffer.actions[t]
+        raw_next, _, dones, infos = raw.step(action)
+        for i in range(2):
+            real = (
+                infos[i]["terminal_observation"]
+                if dones[i]
+                else {k: v[i] for k, v in raw_next.items()}
+            )
+            fresh = encoder.encode_frames(np.stack([real["image_front"], real["image_wrist"]]))
+            stored = buffer.next_observations[FEATURES_KEY][t, i]
+            np.testing.assert_allclose(stored, fresh.flatten().numpy(), rtol=1e-6, atol=1e-6)
+            np.testing.assert_array_equal(buffer.next_observations["state"][t, i], real["state"])
+        assert buffer.dones[t].tolist() == dones.tolist()
+    assert buffer.dones[:5].sum() == 2  # the terminal observations were among those checked
+
+
+def test_an_update_lowers_the_critic_loss_on_a_fixed_batch(models):
+    venv = train.make_task_venv("LampReachTarget-v0", TINY, models, seed=0)
+    agent = train.new_agent(TINY, venv, seed=0)
+    agent.learn(200)  # fill the buffer (updates start at 50)
+    batch = agent.replay_buffer.sample(64)
+    torch.manual_seed(0)
+
+    def critic_loss():
+        with torch.no_grad():
+            next_actions, next_log_prob = agent.actor.action_log_prob(batch.next_observations)
+            next_q = torch.cat(agent.critic_target(batch.next_observations, next_actions), 1)
+            next_q = next_q.min(1, keepdim=True).values
+            ent = torch.exp(agent.log_ent_coef.detach())
+            target = batch.rewards + (1 - batch.dones) * agent.gamma * (
+                next_q - ent * next_log_prob.reshape(-1, 1)
+            )
+            qs = agent.critic(batch.observations, batch.actions)
+            return sum(torch.nn.functional.mse_loss(q, target) for q in qs).item()
+
+    before = critic_loss()
+    fixed = type("Fixed", (), {"sample": lambda self, n, env=None: batch})()
+    agent.replay_buffer, buffer = fixed, agent.replay_buffer
+    agent.train(gradient_steps=20, batch_size=64)
+    agent.replay_buffer = buffer
+    assert critic_loss() < before
+
+
+def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path, models):
+    scratch = train.new_agent(TINY, train.make_task_venv("LampPushButton-v0", TINY, models, 0), 0)
+    before = critic_bodies(scratch)
+    scratch.learn(150)
+    assert all(not torch.equal(a, b) for a, b in zip(before, critic_bodies(scratch), strict=True))
+
+    pretrained = train.pretrain(TINY, 80, tmp_path / "pre", eval_every=10_000, progress=False)
+    bodies, heads = critic_bodies(pretrained), critic_heads(pretrained)
+    tuned = train.finetune(
+        tmp_path / "pre",
+        "LampPushButton-v0",
+        150,
+        tmp_path / "ft",
+        eval_every=10_000,
+        progress=False,
+    )
+    for a, b in zip(bodies, critic_bodies(tuned), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert all(not torch.equal(a, b) for a, b in zip(heads, critic_heads(tuned), strict=True))
+    actor = [p.requires_grad for p in tuned.actor.parameters()]
+    assert all(actor) and actor
+    saved = json.loads((tmp_path / "ft" / "config.json").read_text())
+    assert saved["kind"] == "finetune" and saved["instruction"] == "push the red button"
+    rows = (tmp_path / "ft" / "curve.csv").read_text().splitlines()
+    assert rows[0].startswith("step,success_rate") and rows[-1].startswith("150,")
+
+
+def test_disagreement_novelty_falls_where_the_ensemble_has_learned(encoder):
+    venv = FrozenFeatureVecEnv(
+        make_vec_env("LampReachTarget-v0", n_envs=1, seed=0, env_kwargs={"max_episode_steps": 30}),
+        encoder,
+    )
+    novelty = FeatureDisagreementVecEnv(venv, members=3, hidden=(64,), update_every=0, seed=0)
+    obs = novelty.reset()
+    action = np.zeros((1, 4), np.float32)  # stand still: one transition seen again and again
+    inputs = novelty._input(obs, action)
+    novelty.step(action)
+    before = novelty.novelty(inputs)[0]
+    for _ in range(100):
+        novelty.update()
+    assert novelty.novelty(inputs)[0] < 0.5 * before
+    _, rewards, _, infos = novelty.step(action)
+    assert infos[0]["novelty"] > 0 and np.isfinite(rewards).all()
+
+
+def test_bad_settings_are_refused_clearly(tmp_path):
+    with pytest.raises(ValueError, match="unknown feature-SAC preset"):
+        get_config("huge")
+    with pytest.raises(ValueError, match="no_such_field"):
+        get_config("tiny", no_such_field=1)
+    with pytest.raises(ValueError, match="not a lamp downstream task"):
+        train.train_from_scratch("LampPretrain-v0", TINY, 10, tmp_path)
+    with pytest.raises(ValueError, match="novelty must be one of"):
+        train.pretrain(get_config("tiny", novelty="icm"), 10, tmp_path)
+
+
+def test_a_tiny_pretrain_then_finetune_runs_through_the_cli(tmp_path, capsys):
+    pre, fin = tmp_path / "pre", tmp_path / "fin"
+    common = ["--preset", "tiny", "--max-episode-steps", "20", "--no-progress"]
+    assert main(["pretrain", "--steps", "60", "--logdir", str(pre), *common,
+                 "--set", "alpha=0.5", "novelty_members=3", "--eval-every", "40"]) == 0  # fmt: skip
+    saved = json.loads((pre / "config.json").read_text())
+    assert saved["config"]["alpha"] == 0.5 and saved["config"]["novelty_members"] == 3
+    assert saved["config"]["max_episode_steps"] == 20 and saved["prompt_style"] == 2
+    assert [r.split(",")[0] for r in (pre / "curve.csv").read_text().splitlines()] == [
+        "step", "40", "60",
+    ]  # fmt: skip
+    assert main(["finetune", "--checkpoint", str(pre), "--env", "LampReachTarget-v0",
+                 "--steps", "40", "--logdir", str(fin), "--tune-instruction", "2",
+                 "--no-progress"]) == 0  # fmt: skip
+    saved = json.loads((fin / "config.json").read_text())
+    assert saved["pretrained"] == str(pre) and saved["config"]["alpha"] == 0.5
+    assert saved["instruction"] in lamp_envs.instructions("LampReachTarget-v0")[:2]
+    assert "last evaluation" in capsys.readouterr().out
+
+
+def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
+    for bad, message in [
+        (["--set", "no_such_field=1"], "has no field 'no_such_field'"),
+        (["--set", "batch_size=big"], "batch_size must be int"),
+        (["--preset", "huge"], "unknown feature-SAC preset"),
+        (["--steps", "-5"], "steps must be positive"),
+    ]:
+        with pytest.raises(SystemExit) as exit_info:
+            main(["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path), *bad])
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err
