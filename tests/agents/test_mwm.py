@@ -227,7 +227,7 @@ def test_bad_checkpoint_files_give_clear_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="no MWM checkpoint"):
         read_checkpoint(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a readable checkpoint"):
+    with pytest.raises(ValueError, match="not a readable MWM checkpoint"):
         read_checkpoint(tmp_path / "junk.pt")
     torch.save({"weights": 1}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not an MWM checkpoint"):
@@ -314,3 +314,22 @@ def test_a_killed_pretraining_resumes_to_the_same_step_count(tmp_path):
     names = sorted(p.name for p in Path(logdir / "replay").glob("*.npz"))
     assert [int(n.split("-")[0]) for n in names] == list(range(12))  # none lost, none twice
     assert read_checkpoint(logdir / "checkpoint.pt")["env_steps"] == steps
+
+
+class _RunsCode:
+    """Unpickling this calls ``Path.touch`` on a marker: what a hostile checkpoint would do."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def test_a_checkpoint_never_runs_code_when_read(tmp_path):
+    marker = tmp_path / "code-ran"
+    hostile = tmp_path / "checkpoint.pt"
+    torch.save({"format": "lamp-mwm/1", "config": _RunsCode(marker)}, hostile)
+    with pytest.raises(ValueError, match="not a readable MWM checkpoint"):
+        read_checkpoint(hostile)
+    assert not marker.exists()
