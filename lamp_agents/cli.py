@@ -21,23 +21,40 @@ from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS, default_logdir
 DEFAULT_PRESET = "quick"
 
 
+def _named_paths(pairs: Sequence[str]) -> dict[str, str]:
+    """``["r3m=PATH", ...]`` -> ``{"r3m": "PATH"}``."""
+    out = {}
+    for pair in pairs:
+        name, sep, path = pair.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"--reward-checkpoint takes NAME=PATH, got {pair!r}")
+        out[name] = path
+    return out
+
+
 def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from lamp_agents.experiment import Run, get_preset, record_video, run_experiment, with_overrides
-    from lamp_agents.plots import best_arm, load_curves
+    from lamp_agents.experiment import get_preset, run_experiment
+    from lamp_agents.experiment.runners import agent_overrides
 
     try:
-        config = with_overrides(
-            get_preset(args.preset),
+        config = get_preset(
+            args.preset,
             pretrain_steps=args.pretrain_steps,
             finetune_steps=args.finetune_steps,
+            eval_every=args.eval_every,
         )
-        tasks, seeds = args.tasks or config.tasks, args.seeds or config.seeds
         args.logdir = args.logdir or default_logdir(config.name)
         done = run_experiment(
             config,
-            tasks=tasks,
+            agent=args.agent,
+            agent_overrides=agent_overrides(args.agent, args.set),
             arms=args.arms,
-            seeds=seeds,
+            tasks=args.tasks,
+            seeds=args.seeds,
+            prompt_styles=args.prompt_styles,
+            reward_models=args.reward_models,
+            reward_checkpoints=_named_paths(args.reward_checkpoint),
+            tune_instruction=args.tune_instruction,
             logdir=args.logdir,
             workers=args.workers,
             progress=not args.no_progress,
@@ -45,22 +62,19 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     except ValueError as error:
         parser.error(str(error))  # exits with status 2 and the message (valid names included)
     print(f"{len(done)} run(s) finished in this call")
-    _plot(args)
-    arm = best_arm(load_curves(args.logdir), tasks[0], seeds[0])
-    video = record_video(config, Run(arm, tasks[0], seeds[0]), args.logdir)
-    print(
-        f"video:  {video} (finetuned {arm}: the best final success, then return, of seed "
-        f"{seeds[0]} on {tasks[0]})"
-    )
-    return 0
+    return _plot(args, parser)
 
 
-def _plot(args: argparse.Namespace) -> int:
-    from lamp_agents.plots import plot_finetune_curves
+def _plot(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from lamp_agents.experiment import report
 
-    figure, table_path, table = plot_finetune_curves(args.logdir)
+    try:
+        table, files = report(args.logdir)
+    except ValueError as error:
+        parser.error(str(error))
     print(table)
-    print(f"figure: {figure}\ntable:  {table_path}")
+    for path in files:
+        print(f"wrote {path}")
     return 0
 
 
@@ -125,10 +139,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     exp = sub.add_parser(
         "experiment",
-        help="pretrain + finetune the four arms (Figure 5), resumable",
-        description="Run the scratch / rnd / lamp / lamp_rnd comparison, then draw its figure "
-        "and table and film the best finetuned policy; finished runs in LOGDIR are skipped, so "
-        "re-running a killed experiment resumes it.",
+        help="pretrain + finetune the paper's arms (Figure 5) and their statistics, resumable",
+        description="Run the scratch / p2e / rnd / lamp / vlm comparison (ablations: prompt "
+        "styles, reward models), then write summary.json (rliable: IQM success AUC with 95%% "
+        "intervals, probabilities of improvement) and the figures; finished runs in LOGDIR "
+        "are skipped, so re-running a killed experiment resumes it.",
+        epilog="experiment presets (step budgets): tiny (tests), quick (the main job: 4 arms, "
+        "LampReachTarget-v0, 50-step episodes), small (2 tasks x 3 seeds), paper (8 tasks, "
+        "paper budgets, a GPU). " + AGENT_PRESETS,
     )
     exp.add_argument(
         "--preset",
@@ -136,22 +154,46 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"one of {', '.join(PRESETS)} (default %(default)s)",
     )
     exp.add_argument(
-        "--tasks",
-        nargs="+",
-        help=f"downstream env ids among {', '.join(TASK_IDS)} (default: the preset's)",
+        "--agent", default=DEFAULT_AGENT, choices=["feature-sac", "ppo", "mwm"],
+        help="the agent every arm uses",
+    )  # fmt: skip
+    exp.add_argument(
+        "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override agent config fields"
     )
-    exp.add_argument("--arms", nargs="+", default=list(ARMS), help=f"among {', '.join(ARMS)}")
+    exp.add_argument(
+        "--tasks", nargs="+", help=f"downstream env ids among {', '.join(TASK_IDS)} (default: "
+        "the preset's)",
+    )  # fmt: skip
+    exp.add_argument("--arms", nargs="+", help=f"among {', '.join(ARMS)} (default: the preset's)")
     exp.add_argument("--seeds", nargs="+", type=int, help="(default: the preset's)")
+    exp.add_argument(
+        "--prompt-styles", nargs="+", type=int, default=[2], help="Figure 6: e.g. 1 2 6"
+    )
+    exp.add_argument(
+        "--reward-models", nargs="+", default=["builtin"],
+        help="Figure 7: e.g. builtin r3m clip-zest video",
+    )  # fmt: skip
+    exp.add_argument(
+        "--reward-checkpoint", nargs="+", default=[], metavar="NAME=PATH",
+        help="local weights of each non-builtin reward model",
+    )  # fmt: skip
+    exp.add_argument(
+        "--tune-instruction", type=int, default=0, metavar="N",
+        help="finetune on the best zero-shot of the task's first N instructions",
+    )  # fmt: skip
     exp.add_argument("--logdir", help="(default: lamp_runs/PRESET)")
     exp.add_argument("--workers", type=int, default=2, help="worker processes (0: in-process)")
     exp.add_argument("--pretrain-steps", type=int, help="override the preset's")
     exp.add_argument("--finetune-steps", type=int, help="override the preset's")
+    exp.add_argument("--eval-every", type=int, help="override the preset's")
     exp.add_argument("--no-progress", action="store_true", help="no progress bar")
     exp.set_defaults(handler=lambda args: _experiment(args, exp))
 
-    plot = sub.add_parser("plot", help="redraw the figure and table from a logdir's results.csv")
+    plot = sub.add_parser(
+        "plot", help="redraw an experiment's summary.json, table and figures from its logdir"
+    )
     plot.add_argument("--logdir", default=default_logdir(DEFAULT_PRESET))
-    plot.set_defaults(handler=_plot)
+    plot.set_defaults(handler=lambda args: _plot(args, plot))
 
     train = sub.add_parser(
         "train",

@@ -1,8 +1,8 @@
 """``lamp train|pretrain|finetune --agent feature-sac``: the feature-SAC agent's commands.
 
-    lamp train --env LampReachTarget-v0 --steps 40000 --logdir runs/reach
-    lamp pretrain --steps 30000 --logdir runs/pre --set alpha=0.9 novelty=p2e
-    lamp finetune --checkpoint runs/pre --env LampPushButton-v0 --logdir runs/push
+lamp train --env LampReachTarget-v0 --steps 40000 --logdir runs/reach
+lamp pretrain --steps 30000 --logdir runs/pre --set alpha=0.9 novelty=p2e
+lamp finetune --checkpoint runs/pre --env LampPushButton-v0 --logdir runs/push
 """
 
 from __future__ import annotations

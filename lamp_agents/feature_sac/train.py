@@ -11,35 +11,35 @@ are pickles: load only your own).
 
 from __future__ import annotations
 
-import csv
 import json
-import time
+from collections.abc import Sequence
 from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
-from tqdm import tqdm
 
 import lamp_envs
 from lamp_agents.feature_sac.config import NOVELTIES, FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+from lamp_agents.sb3.evaluation import (
+    CURVE_FILE,
+    EVAL_SEED_BASE,
+    EvaluationCallback,
+    evaluate,
+    progress_bar,
+)
 from lamp_agents.sb3.finetune import condition_on_instruction, freeze_critic_body
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_rewards import RewardModel, load_reward_model
 
-# Evaluation layouts: reset seeds far above any training env's (training envs are seeded
-# ``seed + rank`` once, then draw layouts from their own generator).
-EVAL_SEED_BASE = 2_000_000_000
 PRETRAIN_ENV_ID = "LampPretrain-v0"
 MODEL_FILE = "model.zip"
-CURVE_COLUMNS = ("step", "success_rate", "return", "eval_return", "seconds")
 
 
 class Models:
@@ -140,86 +140,6 @@ def new_agent(config: FeatureSACConfig, venv: VecEnv, seed: int, device: str = "
     )
 
 
-def evaluate(
-    agent: SAC, venv: VecEnv, episodes: int, seed_base: int = EVAL_SEED_BASE
-) -> dict[str, float]:
-    """Greedy success rate, mean return and mean ``info["eval_reward"]`` sum (the pretraining
-    env's reach-and-grasp score; 0 on tasks) over ``episodes`` layouts ``seed_base + i``."""
-    if venv.num_envs != 1:
-        raise ValueError("evaluate() runs one episode at a time: pass a 1-env VecEnv")
-    successes, returns, eval_returns = [], [], []
-    for episode in range(episodes):
-        venv.seed(seed_base + episode)
-        obs, total, eval_total, done = venv.reset(), 0.0, 0.0, False
-        while not done:
-            action, _ = agent.predict(obs, deterministic=True)
-            obs, reward, dones, infos = venv.step(action)
-            total, done = total + float(reward[0]), bool(dones[0])
-            eval_total += float(infos[0].get("eval_reward", 0.0))
-        successes.append(float(infos[0].get("is_success", False)))
-        returns.append(total)
-        eval_returns.append(eval_total)
-    return {
-        "success_rate": float(np.mean(successes)),
-        "return": float(np.mean(returns)),
-        "eval_return": float(np.mean(eval_returns)),
-    }
-
-
-class EvaluationCallback(BaseCallback):
-    """Every ``every`` env steps (and at the end): greedy evaluation, one ``curve.csv`` row."""
-
-    def __init__(self, venv: VecEnv, episodes: int, every: int, curve: Path, verbose: int) -> None:
-        super().__init__(verbose)
-        self.venv, self.episodes, self.every, self.curve = venv, episodes, every, curve
-        self.start = time.monotonic()
-        self.last_step = -1
-
-    def _evaluate(self) -> None:
-        if self.num_timesteps == self.last_step:
-            return
-        self.last_step = self.num_timesteps
-        scores = evaluate(self.model, self.venv, self.episodes)
-        row = {"step": self.num_timesteps, **scores, "seconds": time.monotonic() - self.start}
-        new = not self.curve.exists()
-        with self.curve.open("a", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=CURVE_COLUMNS)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-        if self.verbose:
-            tqdm.write(
-                f"step {row['step']:>7}  success {row['success_rate']:.2f}  "
-                f"return {row['return']:8.2f}  {row['seconds']:6.0f} s"
-            )
-
-    def _on_step(self) -> bool:
-        if self.every > 0 and self.num_timesteps % self.every < self.training_env.num_envs:
-            self._evaluate()
-        return True
-
-    def _on_training_end(self) -> None:
-        self._evaluate()
-
-
-class ProgressCallback(BaseCallback):
-    """One tqdm bar over the run's env steps."""
-
-    def __init__(self, steps: int) -> None:
-        super().__init__()
-        self.steps, self.bar = steps, None
-
-    def _on_training_start(self) -> None:
-        self.bar = tqdm(total=self.steps, unit="step", dynamic_ncols=True)
-
-    def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
-        return True
-
-    def _on_training_end(self) -> None:
-        self.bar.close()
-
-
 def _learn(
     agent: SAC,
     eval_venv: VecEnv,
@@ -228,15 +148,20 @@ def _learn(
     logdir: Path,
     eval_every: int,
     progress: bool,
+    callbacks: Sequence[BaseCallback],
 ) -> SAC:
-    callbacks: list[BaseCallback] = [
-        EvaluationCallback(
-            eval_venv, config.eval_episodes, eval_every, logdir / "curve.csv", int(progress)
-        )
-    ]
+    curve = EvaluationCallback(
+        eval_venv, config.eval_episodes, eval_every, logdir / CURVE_FILE, int(progress)
+    )
+    extra, close = list(callbacks), None
     if progress:
-        callbacks.append(ProgressCallback(steps))
-    agent.learn(total_timesteps=steps, callback=CallbackList(callbacks))
+        bar, close = progress_bar(steps)
+        extra.append(bar)
+    try:
+        agent.learn(total_timesteps=steps, callback=CallbackList([curve, *extra]))
+    finally:
+        if close is not None:
+            close()
     agent.save(logdir / MODEL_FILE)
     return agent
 
@@ -255,7 +180,7 @@ def _start(logdir: str | Path, config: FeatureSACConfig, steps: int, **settings:
     if (logdir / MODEL_FILE).exists():
         raise FileExistsError(f"{logdir} already holds a finished run ({MODEL_FILE})")
     logdir.mkdir(parents=True, exist_ok=True)
-    (logdir / "curve.csv").unlink(missing_ok=True)  # an unfinished earlier attempt's rows
+    (logdir / CURVE_FILE).unlink(missing_ok=True)  # an unfinished earlier attempt's rows
     saved = {"agent": "feature-sac", "steps": steps, **settings, "config": asdict(config)}
     (logdir / "config.json").write_text(json.dumps(saved, indent=2))
     return logdir
@@ -276,6 +201,7 @@ def train_from_scratch(
     eval_every: int = 5_000,
     device: str = "cpu",
     progress: bool = True,
+    callbacks: Sequence[BaseCallback] = (),
 ) -> SAC:
     """SAC with every part trained (actor, both critics, temperature) on ``env_id``."""
     _check_task(env_id)
@@ -284,7 +210,7 @@ def train_from_scratch(
     venv = make_task_venv(env_id, config, models, seed)
     eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, n_envs=1)
     agent = new_agent(config, venv, seed, device)
-    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress)
+    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 
 
 def pretrain(
@@ -298,6 +224,7 @@ def pretrain(
     eval_every: int = 5_000,
     device: str = "cpu",
     progress: bool = True,
+    callbacks: Sequence[BaseCallback] = (),
 ) -> SAC:
     """Language-conditioned SAC on ``LampPretrain-v0``'s mixed reward; the greedy evaluation
     episodes (unseen scenes, sampled prompts) log the reach-and-grasp ``eval_return``."""
@@ -311,7 +238,7 @@ def pretrain(
         config, models, EVAL_SEED_BASE, prompt_style, n_envs=1, novelty=False
     )
     agent = new_agent(config, venv, seed, device)
-    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress)
+    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 
 
 def choose_instruction(
@@ -357,6 +284,7 @@ def finetune(
     eval_every: int = 5_000,
     device: str = "cpu",
     progress: bool = True,
+    callbacks: Sequence[BaseCallback] = (),
     **overrides: Any,
 ) -> SAC:
     """A pretrained agent (its logdir) on ``env_id``'s shaped reward, conditioned on one fixed
@@ -392,15 +320,13 @@ def finetune(
     eval_venv = make_task_venv(
         env_id, config, models, EVAL_SEED_BASE, n_envs=1, instruction=instruction
     )
-    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress)
+    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 
 
 __all__ = [
-    "EVAL_SEED_BASE",
     "MODEL_FILE",
     "Models",
     "choose_instruction",
-    "evaluate",
     "finetune",
     "make_pretrain_venv",
     "make_task_venv",

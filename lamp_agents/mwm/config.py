@@ -101,9 +101,8 @@ class MWMConfig:
     vectorized_ensemble: bool = True
     # Big batches in chunks on a CPU (``lamp_agents.nets.chunked``; 0 = all at once): frames
     # for the ViTs (MAE steps as accumulated micro-batches), start states for the imagined
-    # rollouts' heads and Plan2Explore ensemble. The same update, cut up: with them (and P2E's
-    # hand-written disagreement) a paper-size update went from ~120 s to 48 s on a 2-core CPU
-    # (fresh GB-sized temporaries cost more in page faults than in arithmetic).
+    # rollouts' heads and Plan2Explore ensemble. The same update, cut up, because on a CPU fresh
+    # GB-sized temporaries cost more in page faults than in arithmetic (README: agent speed).
     frame_chunk: int = 64
     imag_chunk: int = 128
     compile: bool = False  # torch.compile the big networks (GPU; minutes to start on a CPU)

@@ -1,12 +1,13 @@
-"""The ``lamp experiment`` pipeline end to end on the tiny preset: files, kill and resume, bad
-input, and the quick preset's budget.
+"""The ``lamp experiment`` pipeline end to end on the tiny preset: files, statistics, kill and
+resume, ablation grids, bad input.
 
-One tiny grid (1 task, scratch + lamp_rnd, 1 seed, 2 spawned workers) is launched as a
+One tiny grid (1 task, scratch + lamp, 1 seed, 2 spawned workers, feature-SAC) is launched as a
 subprocess, SIGKILLed once a run has finished, and rerun to completion with the same command;
 the other tests reuse its logdir. About a minute in all.
 """
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -17,15 +18,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from PIL import Image
 
 from lamp_agents.cli import build_parser, main
-from lamp_agents.experiment import ARMS, TASK_IDS, get_preset, make_grid
-from lamp_agents.plots import best_arm, final_table
+from lamp_agents.experiment import ARMS, DEFAULT_ARMS, TASK_IDS, get_preset, make_grid
 
 TASK = "LampReachTarget-v0"
-RUNS = {("scratch", TASK, "0"), ("lamp_rnd", TASK, "0")}
-ARGS = ["experiment", "--preset", "tiny", "--tasks", TASK, "--arms", "scratch", "lamp_rnd"]
+RUNS = {("scratch", TASK, "0"), ("lamp", TASK, "0")}
+ARGS = ["experiment", "--preset", "tiny", "--tasks", TASK, "--arms", "scratch", "lamp"]
 ARGS += ["--seeds", "0", "--workers", "2", "--no-progress"]
 
 
@@ -101,7 +100,7 @@ def killed(tmp_path_factory) -> Killed:
     first.send_signal(signal.SIGKILL)
     first.wait()
     done, results = rows(logdir / "runs_done.csv"), rows(logdir / "results.csv")
-    models = {path: path.stat().st_mtime_ns for path in (logdir / "finetune").glob("*.zip")}
+    models = {path: path.stat().st_mtime_ns for path in (logdir / "runs").glob("*/model.zip")}
     deadline = time.monotonic() + 5
     while any(map(alive, workers)) and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -132,30 +131,38 @@ def test_sigkill_then_rerun_completes_every_run_once(killed):
         assert path.stat().st_mtime_ns == mtime
 
 
-def test_tiny_grid_writes_curves_figure_table_models_and_video(logdir, killed):
+def test_tiny_grid_writes_curves_summary_figures_and_models(logdir, killed):
     results = rows(logdir / "results.csv")
     assert list(results[0]) == ["arm", "task", "seed", "step", "success_rate", "return"]
     steps = sorted(int(r["step"]) for r in results if r["arm"] == "scratch")
-    assert steps == [32, 64, 96]  # log_every 32 over 96 finetuning steps
+    assert steps == [30, 60]  # an evaluation every 30 of 60 finetuning steps
     assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in results)
-    png = (logdir / "finetune_curves.png").read_bytes()
-    assert png.startswith(b"\x89PNG") and len(png) > 1000
-    table = (logdir / "final_success.md").read_text()
-    assert "| scratch |" in table and "| lamp_rnd |" in table and TASK in table
-    assert "Final success rate" in table and "Final return" in table
-    assert (logdir / "pretrain" / "lamp_rnd_seed0.zip").exists()
+    for figure in (
+        "finetune_curves",
+        "pretrain_curves",
+        "sample_efficiency",
+        "performance_profile",
+    ):
+        png = (logdir / f"{figure}.png").read_bytes()
+        assert png.startswith(b"\x89PNG") and len(png) > 1000, figure
+    summary = json.loads((logdir / "summary.json").read_text())
+    assert {(r["arm"], r["task"], str(r["seed"])) for r in summary["runs"]} == RUNS
+    for arm in ("scratch", "lamp"):
+        stats = summary["arms"][arm]
+        low, high = stats["ci95"]
+        assert low <= stats["iqm_success_auc"] <= high
+    improvement = summary["probability_of_improvement"]["lamp>scratch"]
+    assert improvement["ci95"][0] <= improvement["p"] <= improvement["ci95"][1]
+    assert "| lamp>scratch |" in (logdir / "final_success.md").read_text()
+    assert "IQM success AUC" in killed.rerun_stdout
+    assert (logdir / "pretrain" / "lamp_seed0" / "model.zip").exists()
     for arm, task, seed in RUNS:
-        assert (logdir / "finetune" / f"{arm}_{task}_seed{seed}.zip").exists()
-    (video,) = (logdir / "videos").iterdir()
-    assert f"video:  {video}" in killed.rerun_stdout
-    with Image.open(video) as gif:  # one tiny-preset episode: the reset frame + 16 steps
-        assert gif.format == "GIF" and gif.size == (256, 256) and 1 < gif.n_frames <= 17
+        assert (logdir / "runs" / f"{arm}_{task}_seed{seed}" / "model.zip").exists()
 
 
 def test_rerun_skips_finished_runs(logdir, capsys):
     """Nothing is retrained, rewritten or refilmed."""
-    kept = [logdir / "results.csv", logdir / "runs_done.csv", *logdir.glob("*/*.zip")]
-    kept += [*logdir.glob("videos/*")]
+    kept = [logdir / "results.csv", logdir / "runs_done.csv", *logdir.glob("*/*/model.zip")]
     before = {path: path.stat().st_mtime_ns for path in kept}
     run_cli(logdir)
     assert "0 run(s) finished" in capsys.readouterr().out
@@ -164,27 +171,37 @@ def test_rerun_skips_finished_runs(logdir, capsys):
 
 def test_unfinished_run_restarts_cleanly(logdir, capsys):
     """A run with rows but no done mark (as a kill mid-run leaves it) is redone without
-    duplicated rows, from the reused pretraining checkpoint, and its video is refilmed."""
-    checkpoint = logdir / "pretrain" / "lamp_rnd_seed0.zip"
+    duplicated rows, from the reused pretraining."""
+    checkpoint = logdir / "pretrain" / "lamp_seed0" / "model.zip"
     mtime = checkpoint.stat().st_mtime_ns
-    done = [row for row in rows(logdir / "runs_done.csv") if row["arm"] != "lamp_rnd"]
+    done = [row for row in rows(logdir / "runs_done.csv") if row["arm"] != "lamp"]
     with open(logdir / "runs_done.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(done[0]))
         writer.writeheader()
         writer.writerows(done)
     with open(logdir / "results.csv", "a") as f:  # a partial curve left by the killed run
-        f.write(f"lamp_rnd,{TASK},0,32,0.5,1.0\nlamp_rnd,{TASK},0,1000,0.5,1.0\n")
-    (video,) = (logdir / "videos").iterdir()
-    os.utime(video, ns=(0, 0))  # older than any model
+        f.write(f"lamp,{TASK},0,30,0.5,1.0\nlamp,{TASK},0,1000,0.5,1.0\n")
     run_cli(logdir)
     out = capsys.readouterr().out
     assert "1 run(s) finished" in out
     assert_one_curve_per_run(logdir)
-    steps = sorted(int(r["step"]) for r in rows(logdir / "results.csv") if r["arm"] == "lamp_rnd")
-    assert steps == [32, 64, 96]
+    steps = sorted(int(r["step"]) for r in rows(logdir / "results.csv") if r["arm"] == "lamp")
+    assert steps == [30, 60]
     assert checkpoint.stat().st_mtime_ns == mtime
-    (video,) = (logdir / "videos").iterdir()
-    assert f"video:  {video}" in out and video.stat().st_mtime_ns > 0
+
+
+def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
+    argv = ["experiment", "--preset", "tiny", "--arms", "scratch", "lamp", "lamp",
+            "--prompt-styles", "2", "6", "--seeds", "0", "0", "--workers", "0", "--no-progress",
+            "--logdir", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    assert "3 run(s) finished" in capsys.readouterr().out  # repeated names count once
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["arms"]) == {"scratch", "lamp", "lamp@style6"}
+    pretrainings = {p.name for p in (tmp_path / "pretrain").iterdir()}
+    assert pretrainings == {"lamp_seed0", "lamp@style6_seed0"}
+    saved = json.loads((tmp_path / "pretrain" / "lamp@style6_seed0" / "config.json").read_text())
+    assert saved["prompt_style"] == 6 and saved["config"]["alpha"] == 0.9
 
 
 @pytest.mark.parametrize(
@@ -193,6 +210,10 @@ def test_unfinished_run_restarts_cleanly(logdir, capsys):
         ("--arms", "bogus", ", ".join(ARMS)),
         ("--tasks", "LampNope-v0", TASK_IDS[0]),
         ("--preset", "huge", "tiny, quick, small, paper"),
+        ("--prompt-styles", "9", "1, 2, 3, 4, 5, 6"),
+        ("--set", "no_such_field=1", "FeatureSACConfig has no field"),
+        ("--agent", "mwm", "use --agent feature-sac"),
+        ("--reward-models", "r3m", "need --reward-checkpoint NAME=PATH"),
     ],
 )
 def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys):
@@ -201,21 +222,18 @@ def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys)
         main(argv)
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert value in err and valid in err
+    assert value.split("=")[0] in err and valid in err
     assert not os.listdir(tmp_path)  # refused before anything was written
 
 
-def test_grid_and_table_helpers():
-    with pytest.raises(ValueError, match="valid: scratch, rnd, lamp, lamp_rnd"):
+def test_grid_counts_each_run_once_and_names_the_valid_arms():
+    with pytest.raises(ValueError, match="valid: scratch, p2e, rnd, lamp, vlm"):
         make_grid(["lamp", "nope"], [TASK], [0])
-    seeds = {0: [(10, 0.0, 1.0), (20, 0.5, 2.0)], 1: [(10, 0.0, 1.0), (20, 1.0, 3.0)]}
-    curves = {("lamp", TASK): seeds, ("rnd", TASK): {0: [(20, 0.5, 9.0)]}}
-    assert "| lamp | 0.75 ± 0.25 (n=2) |" in final_table(curves)
-    assert "| lamp | 2.50 ± 0.50 (n=2) |" in final_table(curves, metric=2)
-    assert best_arm(curves, TASK, 0) == "rnd"  # same final success as lamp's seed 0, more return
-    assert best_arm(curves, TASK, 1) == "lamp"
-    with pytest.raises(ValueError, match="no finished run"):
-        best_arm(curves, TASK, 2)
+    grid = make_grid(["scratch", "lamp"], [TASK, TASK], [1, 1, 0], prompt_styles=[2, 6])
+    assert [r.name for r in grid] == [
+        f"scratch_{TASK}_seed1", f"lamp_{TASK}_seed1", f"lamp@style6_{TASK}_seed1",
+        f"scratch_{TASK}_seed0", f"lamp_{TASK}_seed0", f"lamp@style6_{TASK}_seed0",
+    ]  # fmt: skip
 
 
 def test_a_logdir_refuses_another_configuration(logdir, capsys):
@@ -227,21 +245,16 @@ def test_a_logdir_refuses_another_configuration(logdir, capsys):
     assert (logdir / "results.csv").read_text() == before
 
 
-def test_quick_preset_is_the_default_and_fits_a_few_minutes():
-    """``lamp experiment`` alone is the README's first command: the quick preset, all four arms,
-    one task and seed; its step budget fits a few minutes of 2 CPU cores."""
+def test_quick_preset_is_the_default():
+    """``lamp experiment`` alone is the README's main job: the quick preset, its four arms on
+    one task and seed, with the feature-SAC agent."""
     args = build_parser().parse_args(["experiment"])
-    assert (args.preset, args.arms, args.tasks, args.seeds) == ("quick", list(ARMS), None, None)
+    assert (args.preset, args.agent, args.arms, args.tasks, args.seeds) == (
+        "quick", "feature-sac", None, None, None,
+    )  # fmt: skip
     quick = get_preset("quick")
-    assert (quick.tasks, quick.seeds, quick.image_size) == ((TASK,), (0,), 64)
-    pretrainings = sum(alpha is not None for alpha in ARMS.values())
-    # Throughput measured with 2 workers at once (see the small preset): ~50 pretraining and
-    # ~115 finetuning steps/s per worker; the 3 pretrainings take two rounds on 2 workers.
-    pretrain_s = quick.rollout_steps(quick.pretrain_steps) / 50
-    finetune_s = quick.rollout_steps(quick.finetune_steps) / 115
-    core_s = pretrainings * pretrain_s + len(ARMS) * finetune_s
-    assert 2 * pretrain_s + finetune_s < 240 and core_s / 2 < 240
-    assert quick.finetune_steps // quick.log_every >= 10  # enough points for a curve
+    assert (quick.tasks, quick.seeds, quick.arms) == ((TASK,), (0,), DEFAULT_ARMS)
+    assert quick.eval_episodes >= 20
 
 
 def test_help_lists_the_subcommands(capsys):

@@ -1,0 +1,215 @@
+"""What an experiment runs: the paper's arms, the step budgets (experiment presets), the grid.
+
+Arms (the paper's Figure 5 and its baselines):
+
+    scratch  no pretraining: every part trained on the task
+    p2e      pretrained on novelty only, Plan2Explore-like disagreement     (alpha = 1)
+    rnd      pretrained on novelty only, RND                                 (alpha = 1)
+    lamp     pretrained on 0.9 * r_novelty(P2E) + 0.1 * r_LAMP                (alpha = 0.9)
+    vlm      pretrained on the VLM's language reward only                    (alpha = 0)
+
+A pretrained arm is finetuned with the paper's protocol (the task's instruction, critic
+linear-probed). Ablation grids repeat the pretrained arms for other prompt styles (Figure 6) or
+reward models (Figure 7); their runs are labelled ``lamp@style6``, ``lamp@r3m``, ...
+
+An experiment preset is a BUDGET (steps, evaluations, the default grid); the agent's own sizes
+and schedule are its config preset (``agent_preset``, e.g. feature-SAC's ``default``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import lamp_envs
+
+PRETRAIN_ENV_ID = "LampPretrain-v0"
+TASK_IDS: tuple[str, ...] = tuple(e for e in lamp_envs.ENV_IDS if e != PRETRAIN_ENV_ID)
+DEFAULT_PROMPT_STYLE, DEFAULT_REWARD_MODEL = 2, "builtin"
+
+
+@dataclass(frozen=True)
+class Arm:
+    """How an arm pretrains: ``alpha`` weighs novelty against the VLM (``None``: no
+    pretraining); ``novelty`` is the novelty term's kind."""
+
+    alpha: float | None
+    novelty: str = "p2e"
+
+
+ARMS: dict[str, Arm] = {
+    "scratch": Arm(None),
+    "p2e": Arm(1.0, "p2e"),
+    "rnd": Arm(1.0, "rnd"),
+    "lamp": Arm(0.9, "p2e"),
+    "vlm": Arm(0.0),
+}
+DEFAULT_ARMS = ("scratch", "p2e", "lamp", "vlm")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """An experiment's budget and default grid; the presets are in :data:`PRESETS`."""
+
+    name: str
+    pretrain_steps: int
+    finetune_steps: int
+    eval_every: int  # finetuning (and pretraining) env steps between two evaluations
+    eval_episodes: int = 20  # greedy episodes per evaluation, on layouts no training used
+    max_episode_steps: int = 150
+    agent_preset: str = "default"
+    tasks: tuple[str, ...] = ("LampReachTarget-v0",)
+    seeds: tuple[int, ...] = (0,)
+    arms: tuple[str, ...] = DEFAULT_ARMS
+
+    def check(self) -> None:
+        for name in ("pretrain_steps", "finetune_steps", "eval_every", "eval_episodes"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.max_episode_steps <= 0:
+            raise ValueError(f"max_episode_steps must be positive, got {self.max_episode_steps}")
+
+
+PRESETS: dict[str, ExperimentConfig] = {
+    # For tests: seconds per run.
+    "tiny": ExperimentConfig(
+        name="tiny", pretrain_steps=60, finetune_steps=60, eval_every=30, eval_episodes=2,
+        max_episode_steps=15, agent_preset="tiny",
+    ),
+    # The README's main job: the four arms on one task and seed, 50-step episodes.
+    "quick": ExperimentConfig(
+        name="quick", pretrain_steps=2_000, finetune_steps=6_000, eval_every=1_500,
+        max_episode_steps=50,
+    ),
+    # Two tasks x three seeds x four arms, the envs' 150-step episodes.
+    "small": ExperimentConfig(
+        name="small", pretrain_steps=10_000, finetune_steps=15_000, eval_every=2_500,
+        tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
+    ),
+    # The paper's budgets (Figure 5: 1M pretraining... its finetuning axes end near 100k-500k
+    # steps) on all eight tasks and three seeds: for a GPU and days of compute.
+    "paper": ExperimentConfig(
+        name="paper", pretrain_steps=1_000_000, finetune_steps=500_000, eval_every=10_000,
+        tasks=TASK_IDS, seeds=(0, 1, 2),
+    ),
+}  # fmt: skip
+
+
+def check_choices(kind: str, given: Iterable[Any], valid: Iterable[Any]) -> None:
+    valid = list(valid)
+    unknown = [name for name in given if name not in valid]
+    if unknown:
+        raise ValueError(f"unknown {kind} {unknown}; valid: {', '.join(map(str, valid))}")
+
+
+def get_preset(name: str, **overrides: Any) -> ExperimentConfig:
+    """The preset ``name`` with fields replaced (``None`` values ignored), checked."""
+    check_choices("preset", [name], PRESETS)
+    config = replace(PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
+    config.check()
+    return config
+
+
+def default_logdir(preset: str) -> Path:
+    """One folder per preset, so trying ``quick`` first never blocks ``small``."""
+    return Path("lamp_runs") / preset
+
+
+@dataclass(frozen=True)
+class Pretraining:
+    """One pretraining, shared by every task of its arm, seed, prompt style and reward model."""
+
+    arm: str
+    seed: int
+    prompt_style: int = DEFAULT_PROMPT_STYLE
+    reward_model: str = DEFAULT_REWARD_MODEL
+
+    @property
+    def label(self) -> str:
+        """The arm, tagged with its ablation variant: ``lamp``, ``lamp@style6``, ``lamp@r3m``."""
+        tags = []
+        if self.prompt_style != DEFAULT_PROMPT_STYLE:
+            tags.append(f"style{self.prompt_style}")
+        if self.reward_model != DEFAULT_REWARD_MODEL:
+            tags.append(self.reward_model)
+        return "@".join([self.arm, *tags])
+
+    @property
+    def name(self) -> str:
+        return f"{self.label}_seed{self.seed}"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One finetuning (or from-scratch training) of an arm variant on a task."""
+
+    label: str
+    task: str
+    seed: int
+    pretraining: Pretraining | None
+
+    @property
+    def arm(self) -> str:
+        return self.label.split("@")[0]
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        return (self.label, self.task, self.seed)
+
+    @property
+    def name(self) -> str:
+        return f"{self.label}_{self.task}_seed{self.seed}"
+
+
+def _unique(values: Sequence[Any]) -> list[Any]:
+    return list(dict.fromkeys(values))
+
+
+def make_grid(
+    arms: Sequence[str],
+    tasks: Sequence[str],
+    seeds: Sequence[int],
+    prompt_styles: Sequence[int] = (DEFAULT_PROMPT_STYLE,),
+    reward_models: Sequence[str] = (DEFAULT_REWARD_MODEL,),
+) -> list[Run]:
+    """Every run, each once (repeated names on the command line count once); ``scratch`` does
+    not pretrain, so it runs once per task and seed whatever the ablation."""
+    from lamp_rewards import MODEL_LOADERS
+    from lamp_rewards.prompts import PROMPT_STYLES
+
+    check_choices("arm", arms, ARMS)
+    check_choices("task", tasks, TASK_IDS)
+    check_choices("prompt style", prompt_styles, PROMPT_STYLES)
+    check_choices("reward model", reward_models, MODEL_LOADERS)
+    arms, tasks, seeds = _unique(arms), _unique(tasks), _unique([int(s) for s in seeds])
+    if not arms or not tasks or not seeds:
+        raise ValueError("need at least one arm, one task and one seed")
+    runs = []
+    for seed in seeds:
+        for task in tasks:
+            for arm in arms:
+                if ARMS[arm].alpha is None:
+                    runs.append(Run(arm, task, seed, None))
+                    continue
+                for style in _unique(prompt_styles):
+                    for model in _unique(reward_models):
+                        job = Pretraining(arm, seed, int(style), model)
+                        runs.append(Run(job.label, task, seed, job))
+    return runs
+
+
+__all__ = [
+    "ARMS",
+    "DEFAULT_ARMS",
+    "PRESETS",
+    "TASK_IDS",
+    "Arm",
+    "ExperimentConfig",
+    "Pretraining",
+    "Run",
+    "default_logdir",
+    "get_preset",
+    "make_grid",
+]

@@ -1,0 +1,175 @@
+"""The experiment's figures and tables, from its logdir.
+
+finetune_curves.png    success rate and return against finetuning steps, per task and arm
+                       (mean ± std over seeds; the paper's Figure 5)
+pretrain_curves.png    the pretraining evaluations' reach-and-grasp return per arm
+                       (the paper's appendix figure)
+sample_efficiency.png  IQM success rate over all runs of an arm against steps, 95% CIs
+performance_profile.png  fraction of runs whose success AUC exceeds tau, 95% CIs
+final_success.md       the summary's tables (see :mod:`lamp_agents.experiment.stats`)
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lamp_agents.experiment.stats import (
+    BOOTSTRAP_REPS,
+    Curves,
+    arm_order,
+    complete_seeds,
+    load_curves,
+    quiet_bootstrap,
+    score_matrices,
+    summary_table,
+)
+from lamp_agents.experiment.storage import read_rows
+
+TABLE_FILE = "final_success.md"
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _by_step(curves: Curves, arm: str, task: str, metric: int) -> tuple[np.ndarray, ...]:
+    """(steps, mean, std) over the seeds of (arm, task) at each logged step."""
+    by_step: dict[int, list[float]] = defaultdict(list)
+    for (a, t, _), points in curves.items():
+        if (a, t) == (arm, task):
+            for point in points:
+                by_step[point[0]].append(point[metric])
+    steps = np.array(sorted(by_step))
+    values = [np.array(by_step[s]) for s in steps]
+    return steps, np.array([v.mean() for v in values]), np.array([v.std() for v in values])
+
+
+def plot_finetune_curves(logdir: Path, curves: Curves) -> Path:
+    plt = _pyplot()
+    tasks = sorted({t for _, t, _ in curves})
+    arms = arm_order({a for a, _, _ in curves})
+    fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks), 6.5), squeeze=False)
+    for col, task in enumerate(tasks):
+        for row, label in enumerate(("greedy success rate", "greedy return")):
+            ax = axes[row][col]
+            for arm in arms:
+                n = sum(1 for a, t, _ in curves if (a, t) == (arm, task))
+                if n:
+                    steps, mean, std = _by_step(curves, arm, task, metric=row + 1)
+                    (line,) = ax.plot(steps, mean, marker=".", label=f"{arm} (n={n})")
+                    ax.fill_between(
+                        steps, mean - std, mean + std, alpha=0.2, color=line.get_color()
+                    )
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+            if row == 0:
+                ax.set_title(task)
+                ax.set_ylim(-0.05, 1.05)
+            else:
+                ax.set_xlabel("finetuning env steps")
+    axes[0][0].legend(loc="best", fontsize="small")
+    fig.tight_layout()
+    path = logdir / "finetune_curves.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_pretrain_curves(logdir: Path) -> Path | None:
+    """Evaluation return (``info["eval_reward"]`` summed over greedy pretraining episodes)."""
+    folders = sorted((logdir / "pretrain").glob("*/curve.csv"))
+    if not folders:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for curve in folders:
+        rows = read_rows(curve)
+        steps = [int(r["step"]) for r in rows]
+        ax.plot(steps, [float(r["eval_return"]) for r in rows], marker=".", label=curve.parent.name)
+    ax.set_xlabel("pretraining env steps")
+    ax.set_ylabel("evaluation return (reach + 3 x grasp)")
+    ax.set_title("LampPretrain-v0, greedy episodes on unseen scenes")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    path = logdir / "pretrain_curves.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_statistics(logdir: Path, curves: Curves, reps: int = BOOTSTRAP_REPS) -> list[Path]:
+    """rliable's sample-efficiency curve and performance profile of the finished runs."""
+    from rliable import library as rly
+    from rliable import metrics, plot_utils
+
+    plt = _pyplot()
+    tasks, matrices = score_matrices(curves)
+    # Sample efficiency: [seeds, tasks, evaluations] success per arm, at the shared steps.
+    steps = sorted(set.intersection(*({p[0] for p in c} for c in curves.values())))
+    per_step = {}
+    for arm in matrices:
+        seeds = complete_seeds(curves, arm, tasks)
+        per_step[arm] = np.array(
+            [[[dict((p[0], p[1]) for p in curves[(arm, t, s)])[x] for x in steps] for t in tasks]
+             for s in seeds]
+        )  # fmt: skip
+    with quiet_bootstrap():
+        iqm, ci = rly.get_interval_estimates(
+            per_step,
+            lambda s: np.array([metrics.aggregate_iqm(s[..., i]) for i in range(s.shape[-1])]),
+            reps=reps,
+            random_state=np.random.RandomState(0),
+        )
+    fig, ax = plt.subplots(figsize=(6, 4))
+    plot_utils.plot_sample_efficiency_curve(
+        np.array(steps), iqm, ci, algorithms=list(per_step), ax=ax,
+        xlabel="finetuning env steps", ylabel="IQM success rate", labelsize="medium",
+        ticklabelsize="small",
+    )  # fmt: skip
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    paths = [logdir / "sample_efficiency.png"]
+    fig.savefig(paths[0], dpi=100)
+    plt.close(fig)
+    taus = np.linspace(0.0, 1.0, 41)
+    with quiet_bootstrap():
+        profiles, profile_cis = rly.create_performance_profile(matrices, taus, reps=reps)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    plot_utils.plot_performance_profiles(
+        profiles, taus, performance_profile_cis=profile_cis, ax=ax,
+        xlabel=r"success AUC $\tau$", ylabel=r"fraction of runs with score $> \tau$",
+    )  # fmt: skip
+    ax.legend(list(profiles), fontsize="small")
+    fig.tight_layout()
+    paths.append(logdir / "performance_profile.png")
+    fig.savefig(paths[1], dpi=100)
+    plt.close(fig)
+    return paths
+
+
+def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Path]]:
+    """Summary, table and every figure of a logdir; returns the table and the files written."""
+    from lamp_agents.experiment.stats import SUMMARY_FILE, summarize
+
+    logdir = Path(logdir)
+    summary = summarize(logdir, reps=reps)
+    curves = load_curves(logdir)
+    table = summary_table(summary)
+    (logdir / TABLE_FILE).write_text(table)
+    files = [logdir / SUMMARY_FILE, logdir / TABLE_FILE, plot_finetune_curves(logdir, curves)]
+    files += plot_statistics(logdir, curves, reps)
+    pretrain = plot_pretrain_curves(logdir)
+    return table, files + ([pretrain] if pretrain else [])
+
+
+__all__ = ["plot_finetune_curves", "plot_pretrain_curves", "plot_statistics", "report"]

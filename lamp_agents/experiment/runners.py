@@ -1,0 +1,128 @@
+"""The agents an experiment can run, behind one small interface: pretrain a
+:class:`~lamp_agents.experiment.grid.Pretraining` into a folder, train a
+:class:`~lamp_agents.experiment.grid.Run` into a folder (from scratch, or finetuning a
+pretraining's folder). Each folder is the agent's own logdir; the experiment only reads the
+``curve.csv`` of evaluations it leaves (``step, success_rate, return, eval_return, ...``).
+
+A new agent is one class here and one entry in :data:`RUNNERS`; the experiment never sees its
+insides.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+from lamp_agents.experiment.grid import ARMS, ExperimentConfig, Pretraining, Run
+
+Report = Callable[[int], object]
+
+
+class AgentRunner(Protocol):
+    """What the experiment asks of an agent."""
+
+    def pretrain(self, job: Pretraining, folder: Path, report: Report) -> None: ...
+
+    def train(self, run: Run, pretrained: Path | None, folder: Path, report: Report) -> None: ...
+
+
+class FeatureSACRunner:
+    """feature-SAC (:mod:`lamp_agents.feature_sac`), the default agent."""
+
+    @staticmethod
+    def config_class() -> type:
+        from lamp_agents.feature_sac.config import FeatureSACConfig
+
+        return FeatureSACConfig
+
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        overrides: dict[str, Any],
+        reward_checkpoints: dict[str, str],
+        tune_instruction: int = 0,
+    ) -> None:
+        from lamp_agents.feature_sac.config import get_config
+
+        self.config, self.tune_instruction = config, tune_instruction
+        self.reward_checkpoints = reward_checkpoints
+        self.agent = get_config(
+            config.agent_preset,
+            **{
+                "max_episode_steps": config.max_episode_steps,
+                "eval_episodes": config.eval_episodes,
+                **overrides,
+            },
+        )
+
+    def _callbacks(self, report: Report) -> list[Any]:
+        from lamp_agents.sb3.evaluation import StepReporter
+
+        return [StepReporter(report)]
+
+    def pretrain(self, job: Pretraining, folder: Path, report: Report) -> None:
+        from dataclasses import replace
+
+        from lamp_agents.feature_sac.train import pretrain
+
+        arm = ARMS[job.arm]
+        pretrain(
+            replace(self.agent, alpha=arm.alpha, novelty=arm.novelty),
+            self.config.pretrain_steps,
+            folder,
+            seed=job.seed,
+            prompt_style=job.prompt_style,
+            reward_model=job.reward_model,
+            reward_checkpoint=self.reward_checkpoints.get(job.reward_model),
+            eval_every=self.config.eval_every,
+            progress=False,
+            callbacks=self._callbacks(report),
+        )
+
+    def train(self, run: Run, pretrained: Path | None, folder: Path, report: Report) -> None:
+        from lamp_agents.feature_sac.train import finetune, train_from_scratch
+
+        common = {
+            "seed": run.seed,
+            "eval_every": self.config.eval_every,
+            "progress": False,
+            "callbacks": self._callbacks(report),
+        }
+        if pretrained is None:
+            train_from_scratch(run.task, self.agent, self.config.finetune_steps, folder, **common)
+        else:
+            finetune(
+                pretrained, run.task, self.config.finetune_steps, folder,
+                tune_instruction=self.tune_instruction, **common,
+            )  # fmt: skip
+
+
+RUNNERS: dict[str, type] = {"feature-sac": FeatureSACRunner}
+NOT_YET = {
+    "ppo": "SB3 PPO in the experiment is not rebuilt on the evaluation protocol yet",
+    "mwm": "MWM has no from-scratch training yet (the scratch arm)",
+}
+
+
+def _check_agent(name: str) -> None:
+    if name in NOT_YET:
+        raise ValueError(f"--agent {name}: {NOT_YET[name]}; use --agent feature-sac")
+    if name not in RUNNERS:
+        raise ValueError(f"unknown agent {name!r}; valid: {', '.join(RUNNERS)}")
+
+
+def agent_overrides(name: str, assignments: Sequence[str]) -> dict[str, Any]:
+    """``--set FIELD=VALUE`` items checked against the agent's config dataclass."""
+    from lamp_agents.settings import parse_assignments
+
+    _check_agent(name)
+    return parse_assignments(RUNNERS[name].config_class(), assignments)
+
+
+def make_runner(name: str, config: ExperimentConfig, **kwargs: Any) -> AgentRunner:
+    _check_agent(name)
+    return RUNNERS[name](config, **kwargs)
+
+
+__all__ = ["RUNNERS", "AgentRunner", "FeatureSACRunner", "agent_overrides", "make_runner"]

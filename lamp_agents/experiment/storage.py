@@ -1,0 +1,136 @@
+"""An experiment's logdir: its CSV files, its configuration and its locks.
+
+    config.json       the experiment's budget and agent (a logdir refuses runs of another one)
+    results.csv       (arm, task, seed, step, success_rate, return): every evaluation of every
+                      finished run, appended when the run ends
+    runs_done.csv     (arm, task, seed, steps, seconds): the finished runs
+    pretrain/NAME/, runs/NAME/   each pretraining's and run's own agent logdir
+
+A run's rows and its done mark are written after it ends; a restart drops rows without a done
+mark (a kill between the two writes) and starts unfinished runs over, so every run ends with
+exactly one curve. One driver at a time holds ``.driver.lock``; a new driver waits on
+``.workers.lock`` until a killed driver's workers are gone.
+"""
+
+from __future__ import annotations
+
+import csv
+import fcntl
+import json
+import os
+import sys
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import IO, Any
+
+RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
+DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
+RESULTS_FILE, DONE_FILE, CONFIG_FILE = "results.csv", "runs_done.csv", "config.json"
+DRIVER_LOCK, WORKER_LOCK = ".driver.lock", ".workers.lock"
+
+
+def append_rows(path: Path, columns: Sequence[str], rows: Sequence[dict[str, Any]]) -> None:
+    """Append rows (header first if the file is new) under an exclusive lock, flushed at once."""
+    with open(path, "a", newline="") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+            if f.tell() == 0:
+                writer.writeheader()
+            writer.writerows(rows)
+            f.flush()
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """A CSV file's rows as dicts ([] if the file does not exist)."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def row_key(row: dict[str, str]) -> tuple[str, str, int]:
+    return (row["arm"], row["task"], int(row["seed"]))
+
+
+def finished_runs(logdir: Path) -> set[tuple[str, str, int]]:
+    """The (arm, task, seed) of every run marked done in ``runs_done.csv``."""
+    return {row_key(row) for row in read_rows(logdir / DONE_FILE)}
+
+
+def drop_unfinished_rows(logdir: Path) -> int:
+    """Remove the rows of runs not marked done; returns how many were dropped. The file is
+    rewritten atomically, so a kill here loses nothing."""
+    path = logdir / RESULTS_FILE
+    rows = read_rows(path)
+    done = finished_runs(logdir)
+    keep = [row for row in rows if row_key(row) in done]
+    if len(keep) < len(rows):
+        tmp = path.with_suffix(".csv.tmp")
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=RESULT_COLUMNS)
+            writer.writeheader()
+            writer.writerows(keep)
+        os.replace(tmp, path)
+    return len(rows) - len(keep)
+
+
+def claim_config(logdir: Path, settings: dict[str, Any]) -> None:
+    """Record ``settings`` in ``config.json``, or raise a ValueError naming what differs from
+    the settings its runs were made with (their curves would be mixed)."""
+    path = logdir / CONFIG_FILE
+    ours = json.loads(json.dumps(settings))  # as it loads back: tuples as lists
+    if path.exists():
+        saved = json.loads(path.read_text())
+        changed = sorted(k for k in saved.keys() | ours.keys() if saved.get(k) != ours.get(k))
+        if changed:
+            raise ValueError(
+                f"{logdir} holds runs of another configuration ({', '.join(changed)} differ, see "
+                f"{path}); pass another --logdir"
+            )
+    path.write_text(json.dumps(ours, indent=1) + "\n")
+
+
+def _lock(file: IO[str], mode: int, waiting: str) -> None:
+    """flock ``file``, saying why on stderr if that means waiting."""
+    try:
+        fcntl.flock(file, mode | fcntl.LOCK_NB)
+    except BlockingIOError:
+        print(f"waiting: {waiting}", file=sys.stderr, flush=True)
+        fcntl.flock(file, mode)
+
+
+@contextmanager
+def own_logdir(logdir: Path) -> Iterator[None]:
+    """Hold the logdir against other drivers, after the workers of a killed driver have exited."""
+    with open(logdir / DRIVER_LOCK, "a") as driver:
+        _lock(driver, fcntl.LOCK_EX, f"another lamp experiment is running in {logdir}")
+        with open(logdir / WORKER_LOCK, "a") as workers:
+            _lock(workers, fcntl.LOCK_EX, f"the workers of a killed run in {logdir} are exiting")
+        yield
+
+
+def hold_worker_lock(logdir: Path) -> IO[str]:
+    """A worker's shared hold on ``.workers.lock``, for as long as the returned file is open."""
+    file = open(logdir / WORKER_LOCK, "a")  # noqa: SIM115  (the caller keeps it open)
+    fcntl.flock(file, fcntl.LOCK_SH)
+    return file
+
+
+__all__ = [
+    "CONFIG_FILE",
+    "DONE_COLUMNS",
+    "DONE_FILE",
+    "RESULTS_FILE",
+    "RESULT_COLUMNS",
+    "append_rows",
+    "claim_config",
+    "drop_unfinished_rows",
+    "finished_runs",
+    "hold_worker_lock",
+    "own_logdir",
+    "read_rows",
+]

@@ -1,0 +1,115 @@
+"""Greedy evaluation of SB3 agents on layouts no training episode used, as callbacks that
+write one ``curve.csv`` row per evaluation, and a progress bar; shared by every SB3 agent.
+
+Evaluation layouts are reset seeds ``EVAL_SEED_BASE + i``, far above any training env's
+(training envs are seeded ``seed + rank`` once, then draw layouts from their own generator).
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv
+from tqdm import tqdm
+
+EVAL_SEED_BASE = 2_000_000_000
+CURVE_FILE = "curve.csv"
+CURVE_COLUMNS = ("step", "success_rate", "return", "eval_return", "seconds")
+
+
+def evaluate(
+    agent: BaseAlgorithm, venv: VecEnv, episodes: int, seed_base: int = EVAL_SEED_BASE
+) -> dict[str, float]:
+    """Greedy success rate, mean return and mean ``info["eval_reward"]`` sum (the pretraining
+    env's reach-and-grasp score; 0 on tasks) over ``episodes`` layouts ``seed_base + i``."""
+    if venv.num_envs != 1:
+        raise ValueError("evaluate() runs one episode at a time: pass a 1-env VecEnv")
+    successes, returns, eval_returns = [], [], []
+    for episode in range(episodes):
+        venv.seed(seed_base + episode)
+        obs, total, eval_total, done = venv.reset(), 0.0, 0.0, False
+        while not done:
+            action, _ = agent.predict(obs, deterministic=True)
+            obs, reward, dones, infos = venv.step(action)
+            total, done = total + float(reward[0]), bool(dones[0])
+            eval_total += float(infos[0].get("eval_reward", 0.0))
+        successes.append(float(infos[0].get("is_success", False)))
+        returns.append(total)
+        eval_returns.append(eval_total)
+    return {
+        "success_rate": float(np.mean(successes)),
+        "return": float(np.mean(returns)),
+        "eval_return": float(np.mean(eval_returns)),
+    }
+
+
+class EvaluationCallback(BaseCallback):
+    """Every ``every`` env steps (and at the end): greedy evaluation, one ``curve.csv`` row."""
+
+    def __init__(self, venv: VecEnv, episodes: int, every: int, curve: Path, verbose: int) -> None:
+        super().__init__(verbose)
+        self.venv, self.episodes, self.every, self.curve = venv, episodes, every, curve
+        self.start = time.monotonic()
+        self.last_step = -1
+
+    def _evaluate(self) -> None:
+        if self.num_timesteps == self.last_step:
+            return
+        self.last_step = self.num_timesteps
+        scores = evaluate(self.model, self.venv, self.episodes)
+        row = {"step": self.num_timesteps, **scores, "seconds": time.monotonic() - self.start}
+        new = not self.curve.exists()
+        with self.curve.open("a", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=CURVE_COLUMNS)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self.verbose:
+            tqdm.write(
+                f"step {row['step']:>7}  success {row['success_rate']:.2f}  "
+                f"return {row['return']:8.2f}  {row['seconds']:6.0f} s"
+            )
+
+    def _on_step(self) -> bool:
+        if self.every > 0 and self.num_timesteps % self.every < self.training_env.num_envs:
+            self._evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._evaluate()
+
+
+class StepReporter(BaseCallback):
+    """Passes the env steps of every ``step()`` on to ``report`` (a progress bar's ``update``,
+    an experiment's shared counter)."""
+
+    def __init__(self, report: Callable[[int], object]) -> None:
+        super().__init__()
+        self.report = report
+
+    def _on_step(self) -> bool:
+        self.report(self.training_env.num_envs)
+        return True
+
+
+def progress_bar(steps: int) -> tuple[StepReporter, Callable[[], None]]:
+    """A tqdm bar over ``steps`` env steps: its callback and the function that closes it."""
+    bar = tqdm(total=steps, unit="step", dynamic_ncols=True)
+    return StepReporter(bar.update), bar.close
+
+
+__all__ = [
+    "CURVE_COLUMNS",
+    "CURVE_FILE",
+    "EVAL_SEED_BASE",
+    "EvaluationCallback",
+    "StepReporter",
+    "evaluate",
+    "progress_bar",
+]
