@@ -17,8 +17,20 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS, default_logdir
+from lamp_agents.locks import LogdirInUse
 
 DEFAULT_PRESET = "quick"
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer > 0 (a step budget, an episode length, an interval)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
 
 
 def _named_paths(pairs: Sequence[str]) -> dict[str, str]:
@@ -96,7 +108,7 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
         module = importlib.import_module(AGENTS[args.agent])
         try:
             return getattr(module, name)(args)
-        except (ValueError, FileNotFoundError, FileExistsError) as error:
+        except (ValueError, OSError, LogdirInUse) as error:  # OSError: a bad or unwritable path
             parser.error(str(error))
 
     return handler
@@ -111,7 +123,7 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     parser.add_argument(
         "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override config fields"
     )
-    parser.add_argument("--steps", type=int, default=steps, help="env steps in all")
+    parser.add_argument("--steps", type=positive_int, default=steps, help="env steps in all")
     parser.add_argument("--logdir", required=True, help="the run's folder")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
@@ -122,9 +134,12 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
         help="the VLM that rewards pretraining and embeds instructions",
     )
     parser.add_argument("--reward-checkpoint", help="local weights for r3m / clip-zest / video")
-    parser.add_argument("--max-episode-steps", type=int, help="override the env's 150")
+    parser.add_argument("--max-episode-steps", type=positive_int, help="override the env's 150")
     parser.add_argument(
-        "--eval-every", type=int, default=5_000, help="feature-sac: env steps per evaluation"
+        "--eval-every",
+        type=positive_int,
+        default=5_000,
+        help="feature-sac: env steps per evaluation",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -183,9 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     exp.add_argument("--logdir", help="(default: lamp_runs/PRESET)")
     exp.add_argument("--workers", type=int, default=2, help="worker processes (0: in-process)")
-    exp.add_argument("--pretrain-steps", type=int, help="override the preset's")
-    exp.add_argument("--finetune-steps", type=int, help="override the preset's")
-    exp.add_argument("--eval-every", type=int, help="override the preset's")
+    exp.add_argument("--pretrain-steps", type=positive_int, help="override the preset's")
+    exp.add_argument("--finetune-steps", type=positive_int, help="override the preset's")
+    exp.add_argument("--eval-every", type=positive_int, help="override the preset's")
     exp.add_argument("--no-progress", action="store_true", help="no progress bar")
     exp.set_defaults(handler=lambda args: _experiment(args, exp))
 

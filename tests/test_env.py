@@ -141,6 +141,9 @@ def test_bad_arguments_name_what_is_valid():
         LampEnv(task="reach_target", reward_type="dense")
     with pytest.raises(ValueError, match="rgb_array"):
         LampEnv(task="reach_target", render_mode="human")
+    for size in (-5, 0, 100_000):  # used to abort the interpreter (bad_alloc) or divide by 0
+        with pytest.raises(ValueError, match="render_size must be between 16 and 2048"):
+            LampEnv(task="reach_target", render_mode="rgb_array", render_size=size)
 
 
 def test_sparse_reward_is_latched_success():

@@ -85,8 +85,13 @@ PRESETS: dict[str, ExperimentConfig] = {
     ),
     # Two tasks x three seeds x four arms, the envs' 150-step episodes.
     "small": ExperimentConfig(
-        name="small", pretrain_steps=10_000, finetune_steps=15_000, eval_every=2_500,
+        name="small", pretrain_steps=10_000, finetune_steps=12_000, eval_every=3_000,
         tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
+    ),
+    # The README's reference table: feature-SAC from scratch on all eight tasks, three seeds.
+    "table": ExperimentConfig(
+        name="table", pretrain_steps=1, finetune_steps=20_000, eval_every=5_000,
+        tasks=TASK_IDS, seeds=(0, 1, 2), arms=("scratch",),
     ),
     # The paper's budgets (Figure 5: 1M pretraining... its finetuning axes end near 100k-500k
     # steps) on all eight tasks and three seeds: for a GPU and days of compute.

@@ -145,6 +145,19 @@ def summary_table(summary: dict[str, Any]) -> str:
             f"| {arm} | {s['runs']} | {s['iqm_success_auc']:.2f} [{lo:.2f}, {hi:.2f}] | "
             f"{s['final_success_mean']:.2f} |"
         )
+    tasks = summary["tasks"]
+    lines += ["", "Final success per task, mean ± std over seeds (n)", ""]
+    lines += ["| arm | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
+    for arm in summary["arms"]:
+        cells = []
+        for task in tasks:
+            finals = [
+                r["final_success"] for r in summary["runs"] if (r["arm"], r["task"]) == (arm, task)
+            ]
+            cells.append(
+                f"{np.mean(finals):.2f} ± {np.std(finals):.2f} ({len(finals)})" if finals else "–"
+            )
+        lines.append(f"| {arm} | " + " | ".join(cells) + " |")
     if summary["probability_of_improvement"]:
         lines += ["", "| comparison | P(X > Y) [95% CI] |", "|---|---|"]
         for name, s in summary["probability_of_improvement"].items():

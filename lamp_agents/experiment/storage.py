@@ -18,11 +18,12 @@ import csv
 import fcntl
 import json
 import os
-import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
+
+from lamp_agents.locks import lock
 
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
@@ -94,22 +95,13 @@ def claim_config(logdir: Path, settings: dict[str, Any]) -> None:
     path.write_text(json.dumps(ours, indent=1) + "\n")
 
 
-def _lock(file: IO[str], mode: int, waiting: str) -> None:
-    """flock ``file``, saying why on stderr if that means waiting."""
-    try:
-        fcntl.flock(file, mode | fcntl.LOCK_NB)
-    except BlockingIOError:
-        print(f"waiting: {waiting}", file=sys.stderr, flush=True)
-        fcntl.flock(file, mode)
-
-
 @contextmanager
 def own_logdir(logdir: Path) -> Iterator[None]:
     """Hold the logdir against other drivers, after the workers of a killed driver have exited."""
     with open(logdir / DRIVER_LOCK, "a") as driver:
-        _lock(driver, fcntl.LOCK_EX, f"another lamp experiment is running in {logdir}")
+        lock(driver, fcntl.LOCK_EX, f"another lamp experiment is running in {logdir}")
         with open(logdir / WORKER_LOCK, "a") as workers:
-            _lock(workers, fcntl.LOCK_EX, f"the workers of a killed run in {logdir} are exiting")
+            lock(workers, fcntl.LOCK_EX, f"the workers of a killed run in {logdir} are exiting")
         yield
 
 

@@ -12,7 +12,8 @@ are pickles: load only your own).
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ import lamp_envs
 from lamp_agents.feature_sac.config import NOVELTIES, FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+from lamp_agents.locks import hold_logdir
 from lamp_agents.sb3.evaluation import (
     CURVE_FILE,
     EVAL_SEED_BASE,
@@ -166,8 +168,12 @@ def _learn(
     return agent
 
 
-def _start(logdir: str | Path, config: FeatureSACConfig, steps: int, **settings: Any) -> Path:
-    """Check the settings, create ``logdir`` and save them with the agent's config."""
+@contextmanager
+def _run_dir(
+    logdir: str | Path, config: FeatureSACConfig, steps: int, **settings: Any
+) -> Iterator[Path]:
+    """Check the settings, hold ``logdir`` (one process at a time) and save the settings with
+    the agent's config there."""
     if config.novelty not in NOVELTIES:
         raise ValueError(f"novelty must be one of {NOVELTIES}, got {config.novelty!r}")
     if not 0.0 <= config.alpha <= 1.0:
@@ -176,14 +182,13 @@ def _start(logdir: str | Path, config: FeatureSACConfig, steps: int, **settings:
         raise ValueError(f"steps must be positive, got {steps}")
     if config.max_episode_steps <= 0:
         raise ValueError(f"max_episode_steps must be positive, got {config.max_episode_steps}")
-    logdir = Path(logdir)
-    if (logdir / MODEL_FILE).exists():
-        raise FileExistsError(f"{logdir} already holds a finished run ({MODEL_FILE})")
-    logdir.mkdir(parents=True, exist_ok=True)
-    (logdir / CURVE_FILE).unlink(missing_ok=True)  # an unfinished earlier attempt's rows
-    saved = {"agent": "feature-sac", "steps": steps, **settings, "config": asdict(config)}
-    (logdir / "config.json").write_text(json.dumps(saved, indent=2))
-    return logdir
+    with hold_logdir(logdir) as logdir:
+        if (logdir / MODEL_FILE).exists():
+            raise FileExistsError(f"{logdir} already holds a finished run ({MODEL_FILE})")
+        (logdir / CURVE_FILE).unlink(missing_ok=True)  # an unfinished earlier attempt's rows
+        saved = {"agent": "feature-sac", "steps": steps, **settings, "config": asdict(config)}
+        (logdir / "config.json").write_text(json.dumps(saved, indent=2))
+        yield logdir
 
 
 def _check_task(env_id: str) -> None:
@@ -205,12 +210,12 @@ def train_from_scratch(
 ) -> SAC:
     """SAC with every part trained (actor, both critics, temperature) on ``env_id``."""
     _check_task(env_id)
-    logdir = _start(logdir, config, steps, kind="scratch", env_id=env_id, seed=seed)
-    models = Models(config, device=device)
-    venv = make_task_venv(env_id, config, models, seed)
-    eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, n_envs=1)
-    agent = new_agent(config, venv, seed, device)
-    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
+    with _run_dir(logdir, config, steps, kind="scratch", env_id=env_id, seed=seed) as logdir:
+        models = Models(config, device=device)
+        venv = make_task_venv(env_id, config, models, seed)
+        eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, n_envs=1)
+        agent = new_agent(config, venv, seed, device)
+        return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 
 
 def pretrain(
@@ -229,16 +234,16 @@ def pretrain(
     """Language-conditioned SAC on ``LampPretrain-v0``'s mixed reward; the greedy evaluation
     episodes (unseen scenes, sampled prompts) log the reach-and-grasp ``eval_return``."""
     models = Models(config, reward_model, reward_checkpoint, device)
-    logdir = _start(
+    with _run_dir(
         logdir, config, steps, kind="pretrain", env_id=PRETRAIN_ENV_ID, seed=seed,
         prompt_style=prompt_style, **models.settings,
-    )  # fmt: skip
-    venv = make_pretrain_venv(config, models, seed, prompt_style)
-    eval_venv = make_pretrain_venv(
-        config, models, EVAL_SEED_BASE, prompt_style, n_envs=1, novelty=False
-    )
-    agent = new_agent(config, venv, seed, device)
-    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
+    ) as logdir:  # fmt: skip
+        venv = make_pretrain_venv(config, models, seed, prompt_style)
+        eval_venv = make_pretrain_venv(
+            config, models, EVAL_SEED_BASE, prompt_style, n_envs=1, novelty=False
+        )
+        agent = new_agent(config, venv, seed, device)
+        return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 
 
 def choose_instruction(
@@ -309,18 +314,18 @@ def finetune(
         agent = SAC.load(pretrained / MODEL_FILE, env=probe, device=device)
         instruction, _ = choose_instruction(agent, env_id, config, models, tune_instruction, seed)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
-    logdir = _start(
+    with _run_dir(
         logdir, config, steps, kind="finetune", env_id=env_id, seed=seed,
         instruction=instruction, pretrained=str(pretrained), **models.settings,
-    )  # fmt: skip
-    venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
-    agent = SAC.load(pretrained / MODEL_FILE, env=venv, device=device, **config.sac_kwargs())
-    freeze_critic_body(agent)
-    agent.set_random_seed(seed)
-    eval_venv = make_task_venv(
-        env_id, config, models, EVAL_SEED_BASE, n_envs=1, instruction=instruction
-    )
-    return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
+    ) as logdir:  # fmt: skip
+        venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
+        agent = SAC.load(pretrained / MODEL_FILE, env=venv, device=device, **config.sac_kwargs())
+        freeze_critic_body(agent)
+        agent.set_random_seed(seed)
+        eval_venv = make_task_venv(
+            env_id, config, models, EVAL_SEED_BASE, n_envs=1, instruction=instruction
+        )
+        return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 
 
 __all__ = [

@@ -31,6 +31,7 @@ import torch
 from tqdm.auto import tqdm
 
 import lamp_envs
+from lamp_agents.locks import hold_logdir
 from lamp_agents.mwm.agent import MWMAgent, PolicyState
 from lamp_agents.mwm.checkpoint import (
     checkpoint_config,
@@ -246,23 +247,23 @@ def pretrain(
     progress: bool = True,
 ) -> RunResult:
     """Language-conditioned pretraining with VLM-relabelled episodes (see the module docs)."""
-    logdir = Path(logdir)
-    torch.manual_seed(seed)
-    model = load_reward_model() if reward_model is None else reward_model
-    env = make_env(env_id, model, config.image_size, prompt_style,
-                   max_episode_steps=max_episode_steps)
-    eval_env = make_env(env_id, model, config.image_size, prompt_style, render=True,
-                        max_episode_steps=max_episode_steps)
-    agent = MWMAgent(config, env.observation_space, env.action_space, "vlm_reward", device)
-    replay = Replay(logdir / "replay", config.replay_capacity, seed=seed,
-                    relabel=VLMRelabeler(model))
-    _restore(agent, replay, _saved_run(logdir))
-    extra = {"kind": "pretrain", "env_id": env_id, "prompt_style": prompt_style}
-    try:
-        return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
-    finally:
-        env.close()
-        eval_env.close()
+    with hold_logdir(logdir) as logdir:  # one process per logdir
+        torch.manual_seed(seed)
+        model = load_reward_model() if reward_model is None else reward_model
+        env = make_env(env_id, model, config.image_size, prompt_style,
+                       max_episode_steps=max_episode_steps)
+        eval_env = make_env(env_id, model, config.image_size, prompt_style, render=True,
+                            max_episode_steps=max_episode_steps)
+        agent = MWMAgent(config, env.observation_space, env.action_space, "vlm_reward", device)
+        replay = Replay(logdir / "replay", config.replay_capacity, seed=seed,
+                        relabel=VLMRelabeler(model))
+        _restore(agent, replay, _saved_run(logdir))
+        extra = {"kind": "pretrain", "env_id": env_id, "prompt_style": prompt_style}
+        try:
+            return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
+        finally:
+            env.close()
+            eval_env.close()
 
 
 def choose_instruction(
@@ -302,48 +303,48 @@ def finetune(
     config is the checkpoint's (``preset``, if given, must be its name; ``overrides`` change
     fields such as the schedule). A logdir that already holds a finetuning checkpoint resumes
     from it instead."""
-    logdir = Path(logdir)
-    torch.manual_seed(seed)
-    state = read_checkpoint(checkpoint)
-    config = checkpoint_config(state)
-    if preset is not None and preset != config.name:
-        raise ValueError(
-            f"{checkpoint} was pretrained with preset {config.name!r}, not {preset!r}: the "
-            "networks' sizes come from the checkpoint"
-        )
-    if overrides:
-        config = replace(config, **overrides)
-    model = load_reward_model() if reward_model is None else reward_model
-    resumed = _saved_run(logdir)
-    probe_env = make_env(env_id, model, config.image_size,  # only its spaces are used
-                         instruction=lamp_envs.instructions(env_id)[0])
-    agent = MWMAgent(config, probe_env.observation_space, probe_env.action_space, "reward",
-                     device)
-    probe_env.close()
-    load_into(agent, state, parts=["mae", "world_model", "actor_critic"], optimizers=False)
-    agent.start_finetuning()
-    if resumed is not None:
-        instruction = resumed["instruction"]
-    elif instruction is None:
-        if tune_instruction > 1:
-            instruction, _ = choose_instruction(
-                agent, env_id, model, tune_instruction, seed, max_episode_steps
+    with hold_logdir(logdir) as logdir:  # one process per logdir
+        torch.manual_seed(seed)
+        state = read_checkpoint(checkpoint)
+        config = checkpoint_config(state)
+        if preset is not None and preset != config.name:
+            raise ValueError(
+                f"{checkpoint} was pretrained with preset {config.name!r}, not {preset!r}: the "
+                "networks' sizes come from the checkpoint"
             )
-        else:
-            instruction = lamp_envs.instructions(env_id)[0]
-    env = make_env(env_id, model, config.image_size, instruction=instruction,
-                   max_episode_steps=max_episode_steps)
-    eval_env = make_env(env_id, model, config.image_size, instruction=instruction, render=True,
-                        max_episode_steps=max_episode_steps)
-    replay = Replay(logdir / "replay", config.replay_capacity, seed=seed)
-    _restore(agent, replay, resumed)
-    extra = {"kind": "finetune", "env_id": env_id, "instruction": instruction,
-             "pretrained": str(checkpoint)}
-    try:
-        return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
-    finally:
-        env.close()
-        eval_env.close()
+        if overrides:
+            config = replace(config, **overrides)
+        model = load_reward_model() if reward_model is None else reward_model
+        resumed = _saved_run(logdir)
+        probe_env = make_env(env_id, model, config.image_size,  # only its spaces are used
+                             instruction=lamp_envs.instructions(env_id)[0])
+        agent = MWMAgent(config, probe_env.observation_space, probe_env.action_space, "reward",
+                         device)
+        probe_env.close()
+        load_into(agent, state, parts=["mae", "world_model", "actor_critic"], optimizers=False)
+        agent.start_finetuning()
+        if resumed is not None:
+            instruction = resumed["instruction"]
+        elif instruction is None:
+            if tune_instruction > 1:
+                instruction, _ = choose_instruction(
+                    agent, env_id, model, tune_instruction, seed, max_episode_steps
+                )
+            else:
+                instruction = lamp_envs.instructions(env_id)[0]
+        env = make_env(env_id, model, config.image_size, instruction=instruction,
+                       max_episode_steps=max_episode_steps)
+        eval_env = make_env(env_id, model, config.image_size, instruction=instruction, render=True,
+                            max_episode_steps=max_episode_steps)
+        replay = Replay(logdir / "replay", config.replay_capacity, seed=seed)
+        _restore(agent, replay, resumed)
+        extra = {"kind": "finetune", "env_id": env_id, "instruction": instruction,
+                 "pretrained": str(checkpoint)}
+        try:
+            return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
+        finally:
+            env.close()
+            eval_env.close()
 
 
 __all__ = ["CHECKPOINT", "RunResult", "choose_instruction", "evaluate", "finetune", "pretrain",

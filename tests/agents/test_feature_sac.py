@@ -2,6 +2,9 @@
 protocol (critic linear probe) and from-scratch training. Tiny networks, a few hundred steps."""
 
 import json
+import subprocess
+import sys
+import time
 import warnings
 
 import numpy as np
@@ -178,9 +181,35 @@ def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
         (["--set", "no_such_field=1"], "has no field 'no_such_field'"),
         (["--set", "batch_size=big"], "batch_size must be int"),
         (["--preset", "huge"], "unknown feature-SAC preset"),
-        (["--steps", "-5"], "steps must be positive"),
+        (["--steps", "-5"], "--steps: must be positive, got -5"),
+        (["--max-episode-steps", "-1"], "--max-episode-steps: must be positive, got -1"),
     ]:
         with pytest.raises(SystemExit) as exit_info:
             main(["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path), *bad])
         assert exit_info.value.code == 2
         assert message in capsys.readouterr().err
+
+
+def test_a_second_process_on_a_logdir_is_refused(tmp_path, capsys):
+    logdir = tmp_path / "run"
+    command = [sys.executable, "-m", "lamp_agents.cli", "train", "--env", "LampReachTarget-v0",
+               "--steps", "100000", "--logdir", str(logdir), "--no-progress"]  # fmt: skip
+    first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not (logdir / "config.json").exists():
+            assert first.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        saved = (logdir / "config.json").read_text()
+        with pytest.raises(SystemExit) as exit_info:
+            main(["train", "--env", "LampPushButton-v0", "--steps", "50", "--logdir", str(logdir)])
+        assert exit_info.value.code == 2
+        assert "another lamp process is using" in capsys.readouterr().err
+        assert (logdir / "config.json").read_text() == saved  # the first run's, untouched
+    finally:
+        first.kill()
+        first.wait()
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit):
+        main(["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "file")])
+    assert "is a file, not a folder" in capsys.readouterr().err

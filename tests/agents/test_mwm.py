@@ -279,6 +279,11 @@ def test_cli_errors_are_clear(tmp_path, capsys):
         main(["finetune", "--agent", "mwm", "--checkpoint", str(tmp_path / "none.pt"), "--env",
               "LampReachTarget-v0", "--logdir", str(tmp_path / "f")])
     assert "no MWM checkpoint" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # -1 used to run forever, growing memory
+        main(["pretrain", "--agent", "mwm", "--max-episode-steps", "-1", "--logdir",
+              str(tmp_path / "p")])
+    assert "--max-episode-steps: must be positive, got -1" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()
     with pytest.raises(SystemExit):
         main(["pretrain", "--agent", "mwm", "--preset", "huge", "--logdir", str(tmp_path / "p")])
     checkpoint = save_checkpoint(tmp_path / "tiny.pt", _agent())
@@ -333,3 +338,22 @@ def test_a_checkpoint_never_runs_code_when_read(tmp_path):
     with pytest.raises(ValueError, match="not a readable MWM checkpoint"):
         read_checkpoint(hostile)
     assert not marker.exists()
+
+
+def test_a_second_pretraining_on_a_logdir_is_refused(tmp_path, capsys):
+    logdir = tmp_path / "run"
+    command = [sys.executable, "-m", "lamp_agents.cli",
+               *_cli("pretrain", "--steps", "100000", "--logdir", str(logdir))]
+    first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        while not (logdir / ".lock").exists() or not list(logdir.glob("replay")):
+            assert first.poll() is None and time.time() < deadline
+            time.sleep(0.1)
+        with pytest.raises(SystemExit) as exit_info:
+            main(_cli("pretrain", "--steps", "48", "--logdir", str(logdir)))
+        assert exit_info.value.code == 2
+        assert "another lamp process is using" in capsys.readouterr().err
+    finally:
+        first.kill()
+        first.wait()
