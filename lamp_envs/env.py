@@ -54,10 +54,12 @@ class LampEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if not 16 <= int(image_size) <= 512:
             raise ValueError(f"image_size must be between 16 and 512 pixels, got {image_size}")
+        if not 16 <= int(render_size) <= 2048:
+            raise ValueError(f"render_size must be between 16 and 2048 pixels, got {render_size}")
         self.image_size = int(image_size)
         self.reward_type = reward_type
         self.render_mode = render_mode
-        self.render_size = render_size
+        self.render_size = int(render_size)
         self.sim = Simulator(timestep=timestep, substeps=substeps, shadows=shadows)
         self.room = Room(self.sim)
         self.robot = Panda(self.sim, max_delta=max_delta)
