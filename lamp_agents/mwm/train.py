@@ -39,7 +39,7 @@ from lamp_agents.mwm.checkpoint import (
     read_checkpoint,
     save_checkpoint,
 )
-from lamp_agents.mwm.config import MWMConfig
+from lamp_agents.mwm.config import MWMConfig, config_to_dict
 from lamp_agents.mwm.envs import InstructionWrapper, make_env
 from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler
 from lamp_agents.video import save_gif
@@ -227,6 +227,23 @@ def _saved_run(logdir: Path) -> dict[str, Any] | None:
     return read_checkpoint(path) if path.exists() else None
 
 
+def _check_resume(
+    logdir: Path, state: dict[str, Any] | None, settings: dict[str, Any], config: MWMConfig
+) -> None:
+    """Refuse to continue a saved run with other settings (they would be mixed into one replay
+    and checkpoint), naming each that differs; settings an older checkpoint lacks pass."""
+    if state is None:
+        return
+    saved = {**{k: state[k] for k in settings if k in state}, **state["config"]}
+    ours = {**settings, **config_to_dict(config)}
+    differ = [f"{k}: saved {saved[k]!r}, given {ours[k]!r}" for k in saved if saved[k] != ours[k]]
+    if differ:
+        raise ValueError(
+            f"{logdir} holds a run with other settings ({'; '.join(differ)}): resume it with its "
+            "own settings or pass another --logdir"
+        )
+
+
 def _restore(agent: MWMAgent, replay: Replay, state: dict[str, Any] | None) -> None:
     """Continue a saved run: every part, the optimizers and the replay's sampler."""
     if state is not None:
@@ -257,8 +274,11 @@ def pretrain(
         agent = MWMAgent(config, env.observation_space, env.action_space, "vlm_reward", device)
         replay = Replay(logdir / "replay", config.replay_capacity, seed=seed,
                         relabel=VLMRelabeler(model))
-        _restore(agent, replay, _saved_run(logdir))
-        extra = {"kind": "pretrain", "env_id": env_id, "prompt_style": prompt_style}
+        extra = {"kind": "pretrain", "env_id": env_id, "prompt_style": prompt_style,
+                 "seed": seed}
+        resumed = _saved_run(logdir)
+        _check_resume(logdir, resumed, extra, config)
+        _restore(agent, replay, resumed)
         try:
             return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
         finally:
@@ -337,9 +357,10 @@ def finetune(
         eval_env = make_env(env_id, model, config.image_size, instruction=instruction, render=True,
                             max_episode_steps=max_episode_steps)
         replay = Replay(logdir / "replay", config.replay_capacity, seed=seed)
-        _restore(agent, replay, resumed)
         extra = {"kind": "finetune", "env_id": env_id, "instruction": instruction,
-                 "pretrained": str(checkpoint)}
+                 "pretrained": str(checkpoint), "seed": seed}
+        _check_resume(logdir, resumed, extra, config)
+        _restore(agent, replay, resumed)
         try:
             return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
         finally:

@@ -357,3 +357,19 @@ def test_a_second_pretraining_on_a_logdir_is_refused(tmp_path, capsys):
     finally:
         first.kill()
         first.wait()
+
+
+def test_resuming_with_other_settings_is_refused(tmp_path, capsys):
+    logdir = tmp_path / "run"
+    assert main(_cli("pretrain", "--steps", str(2 * EPISODE), "--logdir", str(logdir))) == 0
+    before = sorted(p.name for p in (logdir / "replay").iterdir())
+    for flags, named in [
+        (["--prompt-style", "6"], "prompt_style: saved 2, given 6"),
+        (["--seed", "1"], "seed: saved 0, given 1"),
+        (["--set", "alpha=0.5"], "alpha: saved 0.9, given 0.5"),
+        (["--env", "LampReachTarget-v0"], "env_id: saved 'LampPretrain-v0'"),
+    ]:
+        with pytest.raises(SystemExit):
+            main(_cli("pretrain", "--steps", str(4 * EPISODE), "--logdir", str(logdir), *flags))
+        assert named in capsys.readouterr().err
+    assert sorted(p.name for p in (logdir / "replay").iterdir()) == before
