@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import re
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -343,8 +344,17 @@ class Replay:
             keep -= 1
             steps += files[keep][1]
         for _, length, path in files[keep:]:
-            with np.load(path) as data:
-                episode = {key: data[key] for key in data.files}
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    episode = {key: data[key] for key in data.files}
+            except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+                # numpy reads random bytes as a pickle and would suggest allow_pickle=True
+                what = "not an .npz archive" if type(error) is ValueError else error
+                raise ValueError(
+                    f"replay episode {path} is unreadable ({what}); the "
+                    f"run in {self.directory.parent} cannot resume with it: restore the file from "
+                    "a backup, or start over in another logdir"
+                ) from error
             if INSTRUCTION in episode:
                 episode[INSTRUCTION] = str(episode[INSTRUCTION])
             if episode_length(episode) != length:

@@ -296,3 +296,16 @@ def test_a_half_written_file_of_a_crash_is_ignored(tmp_path, monkeypatch):
     resumed.add(record(6, episode=1))
     assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["000000000-5.npz", "000000001-6.npz"]
     assert Replay(tmp_path).num_steps == 11
+
+
+@pytest.mark.parametrize("damage", ["random bytes", "truncated"])
+def test_an_unreadable_episode_file_is_named(tmp_path, damage):
+    replay = Replay(tmp_path)
+    for i in range(2):
+        replay.add(record(6, episode=i))
+    path = sorted(tmp_path.glob("*.npz"))[-1]
+    data = path.read_bytes()
+    path.write_bytes(os.urandom(len(data)) if damage == "random bytes" else data[: len(data) // 2])
+    with pytest.raises(ValueError, match="is unreadable") as error:
+        Replay(tmp_path)
+    assert str(path) in str(error.value) and "allow_pickle" not in str(error.value)
