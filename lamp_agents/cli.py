@@ -18,6 +18,7 @@ from typing import Any
 
 from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS, default_logdir
 from lamp_agents.locks import LogdirInUse
+from lamp_envs import PRETRAIN_ENV_ID
 
 DEFAULT_PRESET = "quick"
 
@@ -227,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
         "alpha * r_novelty + (1 - alpha) * r_LAMP (alpha, the novelty kind: config fields).",
         epilog=AGENT_PRESETS,
     )
-    pre.add_argument("--env", default="LampPretrain-v0")
+    pre.add_argument("--env", default=PRETRAIN_ENV_ID)
     pre.add_argument("--prompt-style", type=int, default=2, help="the paper's style 1-6")
     _run_arguments(pre, steps=30_000)
 

@@ -12,6 +12,9 @@ from lamp_envs.tasks import TASKS, WaypointExpert
 MAX_EPISODE_STEPS = 150
 
 ENV_IDS: tuple[str, ...] = tuple(task.env_id for task in TASKS.values())
+PRETRAIN_ENV_ID = TASKS["pretrain"].env_id
+TASK_ENV_IDS: tuple[str, ...] = tuple(e for e in ENV_IDS if e != PRETRAIN_ENV_ID)
+"""The eight downstream tasks (every id but the pretraining env's)."""
 TASK_OF_ENV_ID: dict[str, str] = {task.env_id: name for name, task in TASKS.items()}
 
 for _env_id, _task in TASK_OF_ENV_ID.items():
@@ -39,6 +42,8 @@ def make_expert(env: gymnasium.Env) -> WaypointExpert:
 __all__ = [
     "ENV_IDS",
     "MAX_EPISODE_STEPS",
+    "PRETRAIN_ENV_ID",
+    "TASK_ENV_IDS",
     "TASKS",
     "TASK_OF_ENV_ID",
     "instructions",

@@ -75,7 +75,7 @@ def scene_grid(
     """A labelled grid: randomized pretraining scenes, then every other env (front | wrist)."""
     tiles = []
     for env_id in env_ids:
-        seeds = range(pretrain_scenes) if env_id == "LampPretrain-v0" else [0]
+        seeds = range(pretrain_scenes) if env_id == lamp_envs.PRETRAIN_ENV_ID else [0]
         tiles += [(f"{env_id} seed {s}", scene_views(env_id, s, image_size)) for s in seeds]
     label_height = 16
     tile_w, tile_h = 2 * image_size, image_size + label_height

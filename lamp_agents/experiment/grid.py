@@ -25,8 +25,7 @@ from typing import Any
 
 import lamp_envs
 
-PRETRAIN_ENV_ID = "LampPretrain-v0"
-TASK_IDS: tuple[str, ...] = tuple(e for e in lamp_envs.ENV_IDS if e != PRETRAIN_ENV_ID)
+TASK_IDS = lamp_envs.TASK_ENV_IDS
 DEFAULT_PROMPT_STYLE, DEFAULT_REWARD_MODEL = 2, "builtin"
 
 

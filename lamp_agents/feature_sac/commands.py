@@ -41,11 +41,13 @@ def train(args: argparse.Namespace) -> int:
 
 
 def pretrain(args: argparse.Namespace) -> int:
-    from lamp_agents.feature_sac.train import PRETRAIN_ENV_ID
+    import lamp_envs
     from lamp_agents.feature_sac.train import pretrain as run
 
-    if args.env != PRETRAIN_ENV_ID:
-        raise ValueError(f"feature-SAC pretrains on {PRETRAIN_ENV_ID} only, not {args.env!r}")
+    if args.env != lamp_envs.PRETRAIN_ENV_ID:
+        raise ValueError(
+            f"feature-SAC pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {args.env!r}"
+        )
     run(
         _config(args), args.steps, args.logdir, seed=args.seed, prompt_style=args.prompt_style,
         reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,

@@ -40,7 +40,6 @@ from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_rewards import RewardModel, load_reward_model
 
-PRETRAIN_ENV_ID = "LampPretrain-v0"
 MODEL_FILE = "model.zip"
 
 
@@ -100,7 +99,7 @@ def make_pretrain_venv(
     """
     alpha = config.alpha
     venv: VecEnv = make_vec_env(
-        PRETRAIN_ENV_ID,
+        lamp_envs.PRETRAIN_ENV_ID,
         n_envs=config.n_envs if n_envs is None else n_envs,
         seed=seed,
         env_kwargs={"max_episode_steps": config.max_episode_steps},
@@ -192,8 +191,8 @@ def _run_dir(
 
 
 def _check_task(env_id: str) -> None:
-    if env_id not in lamp_envs.TASK_OF_ENV_ID or env_id == PRETRAIN_ENV_ID:
-        tasks = [e for e in lamp_envs.ENV_IDS if e != PRETRAIN_ENV_ID]
+    if env_id not in lamp_envs.TASK_ENV_IDS:
+        tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
         raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
 
 
@@ -235,7 +234,7 @@ def pretrain(
     episodes (unseen scenes, sampled prompts) log the reach-and-grasp ``eval_return``."""
     models = Models(config, reward_model, reward_checkpoint, device)
     with _run_dir(
-        logdir, config, steps, kind="pretrain", env_id=PRETRAIN_ENV_ID, seed=seed,
+        logdir, config, steps, kind="pretrain", env_id=lamp_envs.PRETRAIN_ENV_ID, seed=seed,
         prompt_style=prompt_style, **models.settings,
     ) as logdir:  # fmt: skip
         venv = make_pretrain_venv(config, models, seed, prompt_style)

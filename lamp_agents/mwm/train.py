@@ -251,10 +251,32 @@ def _restore(agent: MWMAgent, replay: Replay, state: dict[str, Any] | None) -> N
         replay.load_state_dict(state["replay"])
 
 
+def _resume_and_train(
+    agent: MWMAgent,
+    env: InstructionWrapper,
+    eval_env: InstructionWrapper,
+    replay: Replay,
+    resumed: dict[str, Any] | None,
+    settings: dict[str, Any],
+    steps: int,
+    logdir: Path,
+    seed: int,
+    progress: bool,
+) -> RunResult:
+    """Continue ``resumed`` (if its settings are these) or start, train, close the envs."""
+    _check_resume(logdir, resumed, settings, agent.config)
+    _restore(agent, replay, resumed)
+    try:
+        return train(agent, env, replay, steps, logdir, seed, eval_env, settings, progress)
+    finally:
+        env.close()
+        eval_env.close()
+
+
 def pretrain(
     config: MWMConfig,
     logdir: str | Path,
-    env_id: str = "LampPretrain-v0",
+    env_id: str = lamp_envs.PRETRAIN_ENV_ID,
     steps: int = 100_000,
     seed: int = 0,
     reward_model: RewardModel | None = None,
@@ -276,14 +298,8 @@ def pretrain(
                         relabel=VLMRelabeler(model))
         extra = {"kind": "pretrain", "env_id": env_id, "prompt_style": prompt_style,
                  "seed": seed}
-        resumed = _saved_run(logdir)
-        _check_resume(logdir, resumed, extra, config)
-        _restore(agent, replay, resumed)
-        try:
-            return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
-        finally:
-            env.close()
-            eval_env.close()
+        return _resume_and_train(agent, env, eval_env, replay, _saved_run(logdir), extra, steps,
+                                 logdir, seed, progress)
 
 
 def choose_instruction(
@@ -359,13 +375,8 @@ def finetune(
         replay = Replay(logdir / "replay", config.replay_capacity, seed=seed)
         extra = {"kind": "finetune", "env_id": env_id, "instruction": instruction,
                  "pretrained": str(checkpoint), "seed": seed}
-        _check_resume(logdir, resumed, extra, config)
-        _restore(agent, replay, resumed)
-        try:
-            return train(agent, env, replay, steps, logdir, seed, eval_env, extra, progress)
-        finally:
-            env.close()
-            eval_env.close()
+        return _resume_and_train(agent, env, eval_env, replay, resumed, extra, steps, logdir,
+                                 seed, progress)
 
 
 __all__ = ["CHECKPOINT", "RunResult", "choose_instruction", "evaluate", "finetune", "pretrain",

@@ -17,14 +17,14 @@ from typing import Any
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-import lamp_envs  # noqa: F401  (registers the env ids)
+import lamp_envs
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_rewards.models.base import RewardModel
 
 
 def make_pretrain_venv(
-    env_id: str = "LampPretrain-v0",
+    env_id: str = lamp_envs.PRETRAIN_ENV_ID,
     n_envs: int = 2,
     alpha: float = 0.9,
     model: RewardModel | None = None,

@@ -32,8 +32,8 @@ from tqdm import tqdm
 import lamp_envs
 from lamp_rewards.prompts import RELEVANT_VERBS, SYNONYMS, fill_template
 
-PRETRAIN_ID = "LampPretrain-v0"
-DOWNSTREAM_IDS: tuple[str, ...] = tuple(e for e in lamp_envs.ENV_IDS if e != PRETRAIN_ID)
+PRETRAIN_ID = lamp_envs.PRETRAIN_ENV_ID
+DOWNSTREAM_IDS = lamp_envs.TASK_ENV_IDS
 ALL_IDS: tuple[str, ...] = (PRETRAIN_ID, *DOWNSTREAM_IDS)
 FRAME_STRIDE = 3
 HOLD_STEPS = 12  # steps kept after the first success: the goal state, briefly held
