@@ -42,6 +42,7 @@ from gymnasium.utils import RecordConstructorArgs
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 
+import lamp_envs
 from lamp_rewards.models import load_reward_model
 from lamp_rewards.models.base import RewardModel, fast_inference
 from lamp_rewards.prompts import PromptSampler
@@ -176,6 +177,15 @@ def with_lang_space(space: spaces.Space, text_dim: int) -> spaces.Dict:
     if isinstance(space, spaces.Dict):
         return spaces.Dict({**space.spaces, LANG_KEY: _lang_space(text_dim)})
     return spaces.Dict({"observation": space, LANG_KEY: _lang_space(text_dim)})
+
+
+def task_prompts(env: gym.Env | VectorEnv, prompts: Prompts) -> Prompts:
+    """``prompts``, or on a lamp downstream task given none, the task's own instructions: task
+    envs report no ``info["objects"]`` for the paper's prompt styles to describe."""
+    spec = getattr(env, "spec", None)
+    if prompts is None and spec is not None and spec.id in lamp_envs.TASK_ENV_IDS:
+        return lamp_envs.instructions(spec.id)
+    return prompts
 
 
 def _prompt_rng(wrapper_seed: int | None, reset_seed: int) -> np.random.Generator:
@@ -387,7 +397,8 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
             observation, or ``render()`` (``render_mode="rgb_array"``).
         model: the :class:`RewardModel` that scores frames; ``None`` loads the built-in one.
         prompt_style, prompts: passed to :class:`~lamp_rewards.prompts.PromptSampler`, which
-            samples each episode's instruction from the objects in ``info[objects_key]``.
+            samples each episode's instruction from the objects in ``info[objects_key]``; on a
+            lamp downstream task, ``prompts=None`` means the task's own instructions.
         image_key: the Dict observation's image key (default: ``image_front`` if present, else
             the only uint8 HxWx3 Box).
         reward_mode: ``"replace"`` (reward = ``scale * vlm``) or ``"add"`` (env reward +
@@ -442,7 +453,7 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
         self._core = LanguageReward(
             model,
             prompt_style=prompt_style,
-            prompts=prompts,
+            prompts=task_prompts(env, prompts),
             reward_mode=reward_mode,
             scale=scale,
             standardize=standardize,
@@ -549,7 +560,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
         self._core = LanguageReward(
             model,
             prompt_style=prompt_style,
-            prompts=prompts,
+            prompts=task_prompts(envs, prompts),
             reward_mode=reward_mode,
             scale=scale,
             standardize=standardize,

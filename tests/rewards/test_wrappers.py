@@ -459,3 +459,15 @@ def test_vector_wrapper_needs_dict_image_observations():
     with pytest.raises(ValueError, match="Dict observations"):
         VectorLanguageRewardWrapper(envs, ColourTestDouble(), prompts=["balance the pole"])
     envs.close()
+
+
+def test_on_a_lamp_task_the_default_prompts_are_the_tasks_instructions():
+    """Task envs report no info["objects"], so the paper's styles cannot describe them."""
+
+    env = LanguageRewardWrapper(gym.make("LampPushButton-v0", max_episode_steps=3), seed=0)
+    _, info = env.reset(seed=0)
+    assert info["instruction"] in lamp_envs.instructions("LampPushButton-v0")
+    _, reward, *_ = env.step(env.action_space.sample())
+    assert np.isfinite(reward)
+    explicit = LanguageRewardWrapper(gym.make("LampPushButton-v0"), prompts=["press it"])
+    assert explicit.reset(seed=0)[1]["instruction"] == "press it"
