@@ -124,4 +124,15 @@ class LampEnv(gym.Env):
         }
 
     def _info(self) -> dict[str, Any]:
-        return {"is_success": bool(self._succeeded), **self.task.info()}
+        """Numeric entries as numpy scalars (TorchRL's info readers need dtypes), others as
+        they are (``objects``: class names)."""
+        info = {"is_success": bool(self._succeeded), **self.task.info()}
+        return {key: _numpy_scalar(value) for key, value in info.items()}
+
+
+def _numpy_scalar(value: Any) -> Any:
+    if isinstance(value, bool | np.bool_):
+        return np.bool_(value)
+    if isinstance(value, int | float | np.integer | np.floating):
+        return np.float32(value) if isinstance(value, float | np.floating) else np.int64(value)
+    return value

@@ -52,7 +52,7 @@ def test_observation_layout(reach):
     assert obs["state"].shape == (10,) and obs["state"].dtype == np.float32
     assert obs["state"][0] == 1.0  # the gripper starts open
     assert np.isclose(np.linalg.norm(obs["state"][4:8]), 1.0, atol=1e-4)  # a unit quaternion
-    assert info["is_success"] is False
+    assert not info["is_success"]
     frame = reach.render()
     assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
 
@@ -194,3 +194,19 @@ def test_instructions_of_an_env_id():
     assert lamp_envs.instructions("LampReachTarget-v0") == expected
     with pytest.raises(ValueError, match="not a lamp task"):
         lamp_envs.instructions("CartPole-v1")
+
+
+def test_numeric_info_entries_are_numpy_scalars():
+    """TorchRL's info reader takes dtypes from numpy scalars; Python bool/float fail it."""
+    for env_id in ("LampReachTarget-v0", "LampPretrain-v0"):
+        env = gym.make(env_id)
+        _, info = env.reset(seed=0)
+        _, _, _, _, step_info = env.step(env.action_space.sample())
+        for entries in (info, step_info):
+            assert isinstance(entries["is_success"], np.bool_)
+            for key, value in entries.items():
+                assert not isinstance(value, bool | int | float), (env_id, key, type(value))
+        if env_id == "LampPretrain-v0":
+            assert isinstance(step_info["eval_reward"], np.float32)
+            assert all(isinstance(name, str) for name in step_info["objects"])
+        env.close()
