@@ -77,10 +77,10 @@ PRESETS: dict[str, ExperimentConfig] = {
         name="tiny", pretrain_steps=60, finetune_steps=60, eval_every=30, eval_episodes=2,
         max_episode_steps=15, agent_preset="tiny",
     ),
-    # The README's main job: the four arms on one task and seed, 50-step episodes.
+    # The README's main job: Figure 5's three arms on one task and seed, in minutes.
     "quick": ExperimentConfig(
-        name="quick", pretrain_steps=2_000, finetune_steps=6_000, eval_every=1_500,
-        max_episode_steps=50,
+        name="quick", pretrain_steps=2_000, finetune_steps=8_000, eval_every=2_000,
+        arms=("scratch", "p2e", "lamp"),
     ),
     # Two tasks x three seeds x four arms, the envs' 150-step episodes.
     "small": ExperimentConfig(

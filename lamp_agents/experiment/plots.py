@@ -53,25 +53,33 @@ def _by_step(curves: Curves, arm: str, task: str, metric: int) -> tuple[np.ndarr
     return steps, np.array([v.mean() for v in values]), np.array([v.std() for v in values])
 
 
-def plot_finetune_curves(logdir: Path, curves: Curves) -> Path:
+def plot_finetune_curves(logdir: Path, curves: Curves, columns: int = 4) -> Path:
+    """Per task (``columns`` tasks a row): greedy success rate above, greedy return below."""
     plt = _pyplot()
     tasks = sorted({t for _, t, _ in curves})
     arms = arm_order({a for a, _, _ in curves})
-    fig, axes = plt.subplots(2, len(tasks), figsize=(4.5 * len(tasks), 6.5), squeeze=False)
-    for col, task in enumerate(tasks):
-        for row, label in enumerate(("greedy success rate", "greedy return")):
-            ax = axes[row][col]
+    cols = min(columns, len(tasks))
+    rows = 2 * -(-len(tasks) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.2 * rows), squeeze=False)
+    for empty in range(len(tasks), cols * rows // 2):  # the last row's unused places
+        block, col = divmod(empty, cols)
+        axes[2 * block][col].axis("off")
+        axes[2 * block + 1][col].axis("off")
+    for index, task in enumerate(tasks):
+        block, col = divmod(index, cols)
+        for metric, label in enumerate(("greedy success rate", "greedy return")):
+            ax = axes[2 * block + metric][col]
             for arm in arms:
                 n = sum(1 for a, t, _ in curves if (a, t) == (arm, task))
                 if n:
-                    steps, mean, std = _by_step(curves, arm, task, metric=row + 1)
+                    steps, mean, std = _by_step(curves, arm, task, metric=metric + 1)
                     (line,) = ax.plot(steps, mean, marker=".", label=f"{arm} (n={n})")
                     ax.fill_between(
                         steps, mean - std, mean + std, alpha=0.2, color=line.get_color()
                     )
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
-            if row == 0:
+            if metric == 0:
                 ax.set_title(task)
                 ax.set_ylim(-0.05, 1.05)
             else:

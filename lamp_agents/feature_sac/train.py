@@ -18,6 +18,7 @@ from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
+import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
@@ -263,6 +264,27 @@ def choose_instruction(
     return max(returns, key=returns.__getitem__), returns
 
 
+def start_finetuning(agent: SAC) -> None:
+    """The paper's finetuning protocol on a loaded SAC: the critics become linear probes —
+    frozen bodies under fresh output layers (the pretraining's Q-values are of another reward,
+    on another scale: measured, a VLM-only pretraining returns about -390 per episode where the
+    task's shaped reward gives -4 to -20) — and the temperature restarts at SAC's initial 1.0
+    for the same reason. The actor keeps its pretrained weights and trains fully."""
+    freeze_critic_body(agent)
+    critic = agent.policy.critic
+    with torch.no_grad():
+        for q_net in critic.q_networks:
+            q_net[-1].reset_parameters()
+        agent.policy.critic_target.load_state_dict(critic.state_dict())
+        if agent.log_ent_coef is not None:
+            agent.log_ent_coef.zero_()
+    optimizer = critic.optimizer
+    critic.optimizer = type(optimizer)(critic.parameters(), **optimizer.defaults)
+    if agent.ent_coef_optimizer is not None:
+        optimizer = agent.ent_coef_optimizer
+        agent.ent_coef_optimizer = type(optimizer)([agent.log_ent_coef], **optimizer.defaults)
+
+
 def read_run(logdir: str | Path) -> dict[str, Any]:
     """A feature-SAC logdir's saved settings, with its config as a :class:`FeatureSACConfig`."""
     path = Path(logdir) / "config.json"
@@ -319,7 +341,7 @@ def finetune(
     ) as logdir:  # fmt: skip
         venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
         agent = SAC.load(pretrained / MODEL_FILE, env=venv, device=device, **config.sac_kwargs())
-        freeze_critic_body(agent)
+        start_finetuning(agent)
         agent.set_random_seed(seed)
         eval_venv = make_task_venv(
             env_id, config, models, EVAL_SEED_BASE, n_envs=1, instruction=instruction
@@ -337,5 +359,6 @@ __all__ = [
     "new_agent",
     "pretrain",
     "read_run",
+    "start_finetuning",
     "train_from_scratch",
 ]

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from lamp_agents.cli import build_parser, main
-from lamp_agents.experiment import ARMS, DEFAULT_ARMS, TASK_IDS, get_preset, make_grid
+from lamp_agents.experiment import ARMS, TASK_IDS, get_preset, make_grid
 
 TASK = "LampReachTarget-v0"
 RUNS = {("scratch", TASK, "0"), ("lamp", TASK, "0")}
@@ -246,14 +246,14 @@ def test_a_logdir_refuses_another_configuration(logdir, capsys):
 
 
 def test_quick_preset_is_the_default():
-    """``lamp experiment`` alone is the README's main job: the quick preset, its four arms on
+    """``lamp experiment`` alone is the README's main job: the quick preset, Figure 5's arms on
     one task and seed, with the feature-SAC agent."""
     args = build_parser().parse_args(["experiment"])
     assert (args.preset, args.agent, args.arms, args.tasks, args.seeds) == (
         "quick", "feature-sac", None, None, None,
     )  # fmt: skip
     quick = get_preset("quick")
-    assert (quick.tasks, quick.seeds, quick.arms) == ((TASK,), (0,), DEFAULT_ARMS)
+    assert (quick.tasks, quick.seeds, quick.arms) == ((TASK,), (0,), ("scratch", "p2e", "lamp"))
     assert quick.eval_episodes >= 20
 
 

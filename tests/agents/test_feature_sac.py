@@ -10,6 +10,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from stable_baselines3 import SAC
 from stable_baselines3.common.env_util import make_vec_env
 
 import lamp_envs  # noqa: F401
@@ -108,6 +109,12 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
 
     pretrained = train.pretrain(TINY, 80, tmp_path / "pre", eval_every=10_000, progress=False)
     bodies, heads = critic_bodies(pretrained), critic_heads(pretrained)
+    probe = SAC.load(tmp_path / "pre" / "model.zip")
+    train.start_finetuning(probe)  # fresh linear heads on the frozen bodies, temperature 1.0
+    assert all(not torch.equal(a, b) for a, b in zip(heads, critic_heads(probe), strict=True))
+    assert float(probe.log_ent_coef) == 0.0
+    for q, target in zip(probe.critic.q_networks, probe.critic_target.q_networks, strict=True):
+        torch.testing.assert_close(q[-1].weight, target[-1].weight)
     tuned = train.finetune(
         tmp_path / "pre",
         "LampPushButton-v0",
