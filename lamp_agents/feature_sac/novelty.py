@@ -16,7 +16,6 @@ learns. The agent's reward becomes ``r_env + scale * r_novelty`` (``"add"``) or
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 import torch
@@ -120,14 +119,6 @@ class FeatureDisagreementVecEnv(VecEnvWrapper):
             info["novelty"] = float(value)
         self._obs = obs
         return obs, rewards.astype(np.float32), dones, infos
-
-    def state_dict(self) -> dict[str, Any]:
-        """The ensemble (with its optimiser) and the reward statistics."""
-        rms = self.novelty_rms
-        return {
-            "ensemble": self.ensemble.state_dict(),
-            "novelty_rms": {"mean": float(rms.mean), "var": float(rms.var), "count": rms.count},
-        }
 
 
 __all__ = ["FeatureDisagreementVecEnv"]
