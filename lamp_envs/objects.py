@@ -647,7 +647,8 @@ def load_shapenet(shapenet_dir: str | os.PathLike,
                   classes: Sequence[str] | None = None) -> list[ObjectInstance]:
     """Instances for every model under a ShapeNet-layout folder (optionally only some classes).
 
-    Unknown synsets keep their id as class name. Raises ValueError on a wrong layout.
+    Raises ValueError on a wrong layout or a synset outside the 11 classes (whose instances no
+    prompt style could name), when the env is made rather than at the reset that draws one.
     """
     root = Path(shapenet_dir).expanduser()
     if not root.is_dir():
@@ -656,8 +657,12 @@ def load_shapenet(shapenet_dir: str | os.PathLike,
     if not paths:
         raise _layout_error(root, "no model_normalized.obj found")
     found = sorted({p.parts[-4] for p in paths})
+    unknown = [synset for synset in found if synset not in SHAPENET_SYNSETS]
+    if unknown:
+        known = ", ".join(f"{k} ({v})" for k, v in SHAPENET_SYNSETS.items())
+        raise _layout_error(root, f"synsets {unknown} are not among the 11 classes: {known}")
     if classes is not None:
-        paths = [p for p in paths if SHAPENET_SYNSETS.get(p.parts[-4], p.parts[-4]) in classes]
+        paths = [p for p in paths if SHAPENET_SYNSETS[p.parts[-4]] in classes]
         if not paths:
             raise _layout_error(root, f"no model of classes {list(classes)} (synsets found: "
                                       f"{found})")
@@ -668,7 +673,7 @@ def load_shapenet(shapenet_dir: str | os.PathLike,
         visual, parts = _processed_shapenet(path, root)
         lo, hi = np.min([p.bounds[0] for p in parts], 0), np.max([p.bounds[1] for p in parts], 0)
         rng = np.random.default_rng(zlib.crc32(key.encode()))
-        instances.append(_finish(key, SHAPENET_SYNSETS.get(synset, synset), parts,
+        instances.append(_finish(key, SHAPENET_SYNSETS[synset], parts,
                                  np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]]),
                                  rng, visual=visual))
     return instances

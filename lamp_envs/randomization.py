@@ -273,10 +273,11 @@ def _image_files(image_dir: str | os.PathLike) -> list[Path]:
     if not files:
         raise ValueError(f"texture folder {folder} contains no image with an accepted "
                          f"extension ({accepted})")
-    for path in files:  # Image.open only parses the header: cheap even for large folders
+    for path in files:  # decoded once here: a truncated file must fail now, not at a reset
         try:
-            Image.open(path).close()
-        except (OSError, UnidentifiedImageError) as err:
+            with Image.open(path) as image:
+                image.load()
+        except (OSError, UnidentifiedImageError, SyntaxError) as err:
             raise ValueError(f"texture folder {folder}: cannot read image {path.name} "
                              f"(accepted extensions: {accepted}): {err}") from err
     return files

@@ -236,25 +236,28 @@ def test_bad_shapenet_folder_raises_with_expected_layout(tmp_path: Path) -> None
             ObjectLibrary(["mug"], 1, shapenet_dir=tmp_path / bad)
 
 
-def test_shapenet_folder_adds_mug_and_unknown_synset(tmp_path: Path) -> None:
+def test_shapenet_folder_adds_mugs_and_refuses_unknown_synsets(tmp_path: Path) -> None:
     # ShapeNet is y-up: a cylinder along y is a standing mug.
     cup = trimesh.creation.cylinder(0.4, 0.9, sections=24)
     cup.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
     _save_model(tmp_path, "03797390", "xyz", cup)
-    _save_model(tmp_path, "12345678", "ball", trimesh.creation.icosphere(4, 0.5))
+    _save_model(tmp_path, "02880940", "ball", trimesh.creation.icosphere(4, 0.5))  # a "bowl"
     lib = ObjectLibrary(instances_per_class=1, shapenet_dir=tmp_path)
-    assert "12345678" in lib.classes and "mug" in lib.classes
     mug = next(i for i in lib.instances("mug") if i.key == "shapenet/03797390/xyz")
     assert mug.class_name == "mug"
     lo, hi = mug.visual.bounds
     assert lo[2] == pytest.approx(0.0, abs=1e-9)
     assert hi[2] == pytest.approx(objects.SHAPENET_SIZE, rel=1e-3)  # tallest side is the axis
     assert mug.grasp_point == pytest.approx((0.0, 0.0, hi[2]), abs=1e-6)
-    ball = lib.instances("12345678")[0]
+    ball = next(i for i in lib.instances("bowl") if i.key == "shapenet/02880940/ball")
     assert len(ball.visual.faces) <= objects.MAX_VISUAL_FACES * 1.1  # decimated from 5120
     assert all(p.is_convex for p in mug.collision_parts + ball.collision_parts)
     only_mugs = ObjectLibrary(["mug"], 1, shapenet_dir=tmp_path)
     assert [i.key for i in only_mugs.instances()] == ["mug/0", "shapenet/03797390/xyz"]
+    # A synset outside the 11 classes: no prompt style could name it, so it fails at build.
+    _save_model(tmp_path, "12345678", "thing", trimesh.creation.icosphere(2, 0.5))
+    with pytest.raises(ValueError, match=r"synsets \['12345678'\] are not among the 11"):
+        ObjectLibrary(instances_per_class=1, shapenet_dir=tmp_path)
 
 
 def _u_shape() -> trimesh.Trimesh:

@@ -90,6 +90,20 @@ def test_bad_texture_or_mesh_folder(tmp_path, folder):
         gym.make("LampPretrain-v0", shapenet_dir=path)
 
 
+def test_a_truncated_texture_fails_when_the_env_is_made(tmp_path):
+    """It used to pass ``make`` and fail at the first reset that drew it (the 47th, once)."""
+    from PIL import Image
+
+    good = tmp_path / "good.png"
+    Image.fromarray(np.full((64, 64, 3), 90, np.uint8)).save(good)
+    noise = np.random.default_rng(0).integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    Image.fromarray(noise).save(tmp_path / "bad.png")
+    data = (tmp_path / "bad.png").read_bytes()
+    (tmp_path / "bad.png").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="cannot read image bad.png"):
+        gym.make("LampPretrain-v0", texture_dir=tmp_path)
+
+
 def test_shapenet_folder_adds_objects(tmp_path):
     model = tmp_path / "03797390" / "abc" / "models"
     model.mkdir(parents=True)
