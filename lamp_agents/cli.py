@@ -34,6 +34,23 @@ def positive_int(text: str) -> int:
     return value
 
 
+def device_name(text: str) -> str:
+    """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
+    import torch
+
+    try:
+        device = torch.device(text)
+    except RuntimeError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a torch device (cpu, cuda, cuda:1, ...)"
+        ) from None
+    if device.type == "cuda":
+        count = torch.cuda.device_count()
+        if count == 0 or (device.index or 0) >= count:
+            raise argparse.ArgumentTypeError(f"{text}: this machine has {count} CUDA device(s)")
+    return text
+
+
 def _named_paths(pairs: Sequence[str]) -> dict[str, str]:
     """``["r3m=PATH", ...]`` -> ``{"r3m": "PATH"}``."""
     out = {}
@@ -127,7 +144,7 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     parser.add_argument("--steps", type=positive_int, default=steps, help="env steps in all")
     parser.add_argument("--logdir", required=True, help="the run's folder")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
+    parser.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, cuda:1, ...")
     parser.add_argument(
         "--reward-model",
         default="builtin",

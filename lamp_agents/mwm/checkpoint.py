@@ -55,6 +55,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path} is not a readable MWM checkpoint ({error})") from error
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise ValueError(f"{path} is not an MWM checkpoint (format {FORMAT!r})")
+    missing = [key for key in ("config", "parts") if not isinstance(state.get(key), dict)]
+    if missing:
+        raise ValueError(f"{path} is an incomplete MWM checkpoint: no {' or '.join(missing)}")
     return state
 
 

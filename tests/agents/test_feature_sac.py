@@ -190,6 +190,8 @@ def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
         (["--preset", "huge"], "unknown feature-SAC preset"),
         (["--steps", "-5"], "--steps: must be positive, got -5"),
         (["--max-episode-steps", "-1"], "--max-episode-steps: must be positive, got -1"),
+        (["--device", "nosuch"], "'nosuch' is not a torch device"),
+        (["--device", "cuda:99"], "cuda:99: this machine has"),
     ]:
         with pytest.raises(SystemExit) as exit_info:
             main(["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path), *bad])

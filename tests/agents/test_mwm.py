@@ -331,6 +331,13 @@ class _RunsCode:
         return (Path.touch, (self.marker,))
 
 
+def test_a_checkpoint_without_its_config_is_named_incomplete(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    torch.save({"format": "lamp-mwm/1", "parts": {}}, path)  # was a raw KeyError: 'config'
+    with pytest.raises(ValueError, match="incomplete MWM checkpoint: no config"):
+        read_checkpoint(path)
+
+
 def test_a_checkpoint_never_runs_code_when_read(tmp_path):
     marker = tmp_path / "code-ran"
     hostile = tmp_path / "checkpoint.pt"
