@@ -738,8 +738,29 @@ def _write_parts_obj(parts: Sequence[trimesh.Trimesh]) -> Path:
         lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in part.vertices]
         lines += [f"f {a} {b} {c}" for a, b, c in part.faces + offset]
         offset += len(part.vertices)
-    text = "\n".join(lines) + "\n"
-    path = _cache_dir() / "collision" / f"{hashlib.sha1(text.encode()).hexdigest()}.obj"
+    return _cached_obj("collision", "\n".join(lines) + "\n")
+
+
+def _write_visual_obj(mesh: trimesh.Trimesh) -> Path:
+    """The visual mesh as an OBJ with one normal per face (crisp low-poly shading).
+
+    A file, not vertex lists: pybullet's ``createVisualShape(vertices=...)`` never releases
+    the Python lists it is given, which leaked about 0.7 MiB per ``LampPretrain-v0`` env.
+    """
+    flat = mesh.copy()
+    flat.unmerge_vertices()
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in flat.vertices]
+    lines += [f"vn {x:.6f} {y:.6f} {z:.6f}" for x, y, z in flat.face_normals]
+    lines += [
+        f"f {a}//{n} {b}//{n} {c}//{n}" for n, (a, b, c) in enumerate(flat.faces + 1, start=1)
+    ]
+    return _cached_obj("visual", "\n".join(lines) + "\n")
+
+
+def _cached_obj(kind: str, text: str) -> Path:
+    """``text`` in the cache as ``KIND/<content hash>.obj``, written atomically once, so every
+    process and reset reuses the same file."""
+    path = _cache_dir() / kind / f"{hashlib.sha1(text.encode()).hexdigest()}.obj"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".obj", delete=False) as f:
@@ -780,12 +801,8 @@ def spawn_object(client_id: int, instance: ObjectInstance, position: Vec,
         collision = pybullet.createCollisionShape(
             pybullet.GEOM_MESH, fileName=str(_write_parts_obj(instance.collision_parts)),
             physicsClientId=client_id)
-        flat = instance.visual.copy()
-        flat.unmerge_vertices()  # one normal per face: crisp low-poly shading
-        normals = np.repeat(flat.face_normals, 3, axis=0)
         visual = pybullet.createVisualShape(
-            pybullet.GEOM_MESH, vertices=flat.vertices.tolist(),
-            indices=flat.faces.reshape(-1).tolist(), normals=normals.tolist(),
+            pybullet.GEOM_MESH, fileName=str(_write_visual_obj(instance.visual)),
             rgbaColor=list(instance.rgba), physicsClientId=client_id)
         if collision < 0 or visual < 0:
             raise RuntimeError(f"pybullet could not create shapes for {instance.key}")

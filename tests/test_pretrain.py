@@ -140,3 +140,26 @@ def test_resets_leak_no_bodies_shapes_or_memory(resets):
     assert last_probe - first_probe <= instances + 1
     assert _resident_megabytes() - memory < 5.0
     env.close()
+
+
+def test_making_and_closing_envs_leaves_no_python_objects_behind():
+    """pybullet keeps the vertex lists a visual shape is built from: ~0.7 MiB per env leaked."""
+    import gc
+    import tracemalloc
+
+    def cycle():
+        env = gym.make("LampPretrain-v0")
+        env.reset(seed=0)
+        env.close()
+
+    cycle()
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    for _ in range(4):
+        cycle()
+    gc.collect()
+    grown = tracemalloc.take_snapshot().compare_to(before, "filename")
+    tracemalloc.stop()
+    # The objects' shapes (was 1.3 MiB here); the room's boxes still leave ~60 kB per env.
+    ours = sum(s.size_diff for s in grown if s.traceback[0].filename.endswith("objects.py"))
+    assert ours < 50_000, f"{ours / 2**20:.2f} MiB still allocated from lamp_envs/objects.py"
