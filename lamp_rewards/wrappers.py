@@ -168,15 +168,14 @@ class FrameSource:
         return check_frame(render(), "env.render()")
 
 
-def _lang_space(text_dim: int) -> spaces.Box:
-    return spaces.Box(-np.inf, np.inf, (int(text_dim),), np.float32)
-
-
-def with_lang_space(space: spaces.Space, text_dim: int) -> spaces.Dict:
-    """A Dict space gains ``lang_embedding``; any other is nested as ``observation``."""
+def with_lang_space(space: spaces.Space, model: RewardModel) -> spaces.Dict:
+    """A Dict space gains ``lang_embedding`` (``model``'s size and bounds); any other is nested
+    as ``observation``."""
+    bound = model.text_bound
+    lang = spaces.Box(-bound, bound, (int(model.text_dim),), np.float32)
     if isinstance(space, spaces.Dict):
-        return spaces.Dict({**space.spaces, LANG_KEY: _lang_space(text_dim)})
-    return spaces.Dict({"observation": space, LANG_KEY: _lang_space(text_dim)})
+        return spaces.Dict({**space.spaces, LANG_KEY: lang})
+    return spaces.Dict({"observation": space, LANG_KEY: lang})
 
 
 def task_prompts(env: gym.Env | VectorEnv, prompts: Prompts) -> Prompts:
@@ -463,8 +462,7 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
         )
         self._source = FrameSource.of(env.observation_space, image_key, env.render_mode)
         self._dict_obs = isinstance(env.observation_space, spaces.Dict)
-        text_dim = self._core.model.text_dim
-        self.observation_space = with_lang_space(env.observation_space, text_dim)
+        self.observation_space = with_lang_space(env.observation_space, self._core.model)
         self._seed = seed
         self._rng = np.random.default_rng(seed)
         self._episode: EpisodeScorer | None = None
@@ -584,7 +582,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
                 f"unsupported autoreset mode {envs.metadata.get('autoreset_mode')!r}; "
                 f"supported: {[m.value for m in AutoresetMode]}"
             ) from error
-        self.single_observation_space = with_lang_space(single, self._core.model.text_dim)
+        self.single_observation_space = with_lang_space(single, self._core.model)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._seed = seed
         streams = np.random.SeedSequence(seed).spawn(self.num_envs)

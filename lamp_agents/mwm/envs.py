@@ -39,7 +39,7 @@ class InstructionWrapper(gym.Wrapper):
         self.model = model
         self.sampler = None if instruction is not None else PromptSampler(style=prompt_style)
         self.instruction = instruction
-        self.observation_space = with_lang_space(env.observation_space, model.text_dim)
+        self.observation_space = with_lang_space(env.observation_space, model)
         self._embeddings: dict[str, np.ndarray] = {}
         self._rng = np.random.default_rng()
 

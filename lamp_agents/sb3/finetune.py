@@ -50,7 +50,7 @@ class InstructionConditionedVecEnv(LanguageObservationMixin, VecEnvWrapper):
     def __init__(self, venv: VecEnv, model: RewardModel, instruction: str) -> None:
         self.instruction = instruction
         self.embedding = instruction_embedding(model, instruction)
-        space = self._lang_observation_space(venv.observation_space, model.text_dim)
+        space = self._lang_observation_space(venv.observation_space, model)
         super().__init__(venv, observation_space=space)
 
     def _batch(self, obs: VecEnvObs) -> dict[str, Any]:

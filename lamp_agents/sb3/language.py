@@ -57,9 +57,9 @@ class LanguageObservationMixin:
 
     _dict_obs: bool
 
-    def _lang_observation_space(self, space: spaces.Space, text_dim: int) -> spaces.Dict:
+    def _lang_observation_space(self, space: spaces.Space, model: RewardModel) -> spaces.Dict:
         self._dict_obs = isinstance(space, spaces.Dict)
-        return with_lang_space(space, text_dim)
+        return with_lang_space(space, model)
 
     def _with_embedding(self, obs: Any, embedding: np.ndarray) -> dict[str, Any]:
         """One observation (or a batch, with ``embedding`` ``[n, D]``) with its embedding."""
@@ -116,7 +116,7 @@ class LanguageRewardVecWrapper(LanguageObservationMixin, VecEnvWrapper):
         space = venv.observation_space
         key = image_key if isinstance(space, spaces.Dict) else None
         self._source = FrameSource.of(space, key, render_mode=None, allow_render=False)
-        observation_space = self._lang_observation_space(space, self._core.model.text_dim)
+        observation_space = self._lang_observation_space(space, self._core.model)
         super().__init__(venv, observation_space=observation_space)
         streams = np.random.SeedSequence(seed).spawn(self.num_envs)
         self._rngs = [np.random.default_rng(stream) for stream in streams]

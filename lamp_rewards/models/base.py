@@ -19,6 +19,7 @@ context, so each step costs one image encoding (batched across sub-envs) and a s
 from __future__ import annotations
 
 import contextlib
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
 
@@ -88,6 +89,7 @@ class RewardModel(ABC):
 
     name: str
     text_dim: int  # size of encode_text's embeddings (the agent's ``lang_embedding``)
+    text_bound: float = math.inf  # |entry| <= this for every embedding (1 for unit vectors)
 
     def __init__(self, device: str | torch.device | None = None, bf16: bool = True):
         self.device = default_device(device)

@@ -134,6 +134,7 @@ class BuiltinRewardModel(RewardModel):
 
     name = "builtin"
     text_dim = TEXT_DIM
+    text_bound = 1.0  # unit-norm MiniLM embeddings
 
     def __init__(
         self,

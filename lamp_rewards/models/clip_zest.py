@@ -142,6 +142,7 @@ class ClipZestRewardModel(RewardModel):
     """ZeST rewards from a frozen CLIP; frame features are CLIP's normalised image embeddings."""
 
     name = "clip-zest"
+    text_bound = 1.0  # unit-norm projected embeddings
 
     def __init__(
         self,

@@ -471,3 +471,20 @@ def test_on_a_lamp_task_the_default_prompts_are_the_tasks_instructions():
     assert np.isfinite(reward)
     explicit = LanguageRewardWrapper(gym.make("LampPushButton-v0"), prompts=["press it"])
     assert explicit.reset(seed=0)[1]["instruction"] == "press it"
+
+
+def test_lang_embedding_is_bounded_by_what_the_model_produces():
+    """Unit-norm embeddings in [-1, 1], so Gymnasium's checker has no infinite bound to warn of."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    env = LanguageRewardWrapper(gym.make("LampReachTarget-v0", max_episode_steps=5), seed=0)
+    space = env.observation_space[LANG_KEY]
+    assert (space.low == -1).all() and (space.high == 1).all()
+    obs, _ = env.reset(seed=0)
+    assert space.contains(obs[LANG_KEY])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    assert not [w for w in caught if "infinite" in str(w.message) or "inf" in str(w.message)]
