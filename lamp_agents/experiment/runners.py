@@ -98,11 +98,66 @@ class FeatureSACRunner:
             )  # fmt: skip
 
 
-RUNNERS: dict[str, type] = {"feature-sac": FeatureSACRunner}
-NOT_YET = {
-    "ppo": "SB3 PPO in the experiment is not rebuilt on the evaluation protocol yet",
-    "mwm": "MWM has no from-scratch training yet (the scratch arm)",
-}
+class PPORunner:
+    """SB3 PPO on pixels (:mod:`lamp_agents.sb3.ppo`): RND is its only novelty, so the
+    ``p2e`` arm is refused."""
+
+    @staticmethod
+    def config_class() -> type:
+        from lamp_agents.sb3.ppo import PPOConfig
+
+        return PPOConfig
+
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        overrides: dict[str, Any],
+        reward_checkpoints: dict[str, str],
+        tune_instruction: int = 0,
+    ) -> None:
+        from lamp_agents.sb3.ppo import get_config
+
+        if tune_instruction:
+            raise ValueError("--tune-instruction is not built for --agent ppo")
+        self.config, self.reward_checkpoints = config, reward_checkpoints
+        self.agent = get_config(
+            config.agent_preset,
+            **{
+                "max_episode_steps": config.max_episode_steps,
+                "eval_episodes": config.eval_episodes,
+                **overrides,
+            },
+        )
+
+    def _model(self, name: str = "builtin") -> Any:
+        from lamp_rewards import load_reward_model
+
+        return load_reward_model(name, self.reward_checkpoints.get(name), device="cpu")
+
+    def pretrain(self, job: Pretraining, folder: Path, report: Report) -> None:
+        from lamp_agents.sb3.evaluation import StepReporter
+        from lamp_agents.sb3.ppo import pretrain
+
+        arm = ARMS[job.arm]
+        pretrain(
+            self.agent, arm.alpha, arm.novelty, self.config.pretrain_steps, folder,
+            self._model(job.reward_model), seed=job.seed, prompt_style=job.prompt_style,
+            eval_every=self.config.eval_every, callbacks=[StepReporter(report)],
+        )  # fmt: skip
+
+    def train(self, run: Run, pretrained: Path | None, folder: Path, report: Report) -> None:
+        from lamp_agents.sb3.evaluation import StepReporter
+        from lamp_agents.sb3.ppo import train
+
+        model = self._model(run.pretraining.reward_model if run.pretraining else "builtin")
+        train(
+            run.task, self.agent, self.config.finetune_steps, folder, model, pretrained,
+            seed=run.seed, eval_every=self.config.eval_every, callbacks=[StepReporter(report)],
+        )  # fmt: skip
+
+
+RUNNERS: dict[str, type] = {"feature-sac": FeatureSACRunner, "ppo": PPORunner}
+NOT_YET = {"mwm": "MWM has no from-scratch training yet (the scratch arm)"}
 
 
 def _check_agent(name: str) -> None:

@@ -226,6 +226,17 @@ def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys)
     assert not os.listdir(tmp_path)  # refused before anything was written
 
 
+def test_the_same_grid_runs_on_sb3_ppo(tmp_path, capsys):
+    argv = ["experiment", "--agent", "ppo", "--preset", "tiny", "--arms", "scratch", "rnd",
+            "--workers", "0", "--no-progress", "--logdir", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    assert "2 run(s) finished" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["arms"]) == {"scratch", "rnd"}
+    assert json.loads((tmp_path / "config.json").read_text())["agent"] == "ppo"
+    assert (tmp_path / "runs" / f"rnd_{TASK}_seed0" / "model.zip").exists()
+
+
 def test_grid_counts_each_run_once_and_names_the_valid_arms():
     with pytest.raises(ValueError, match="valid: scratch, p2e, rnd, lamp, vlm"):
         make_grid(["lamp", "nope"], [TASK], [0])

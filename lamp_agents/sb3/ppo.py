@@ -1,0 +1,142 @@
+"""SB3 PPO on pixels as an experiment agent: its config, LAMP pretraining with RND novelty, and
+from-scratch or finetuned task training, each evaluated greedily on held-out layouts.
+
+The baseline the package started with, kept for comparison: PPO's conv encoder trains from
+pixels, so at laptop budgets it learns far less than feature-SAC (README).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv
+
+import lamp_envs
+from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCallback
+from lamp_agents.sb3.finetune import condition_on_instruction, finetune
+from lamp_agents.sb3.language import LanguageRewardVecWrapper
+from lamp_agents.sb3.mix import make_pretrain_venv
+from lamp_rewards import RewardModel
+
+MODEL_FILE = "model.zip"
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO's sizes and schedule (SB3's defaults but shorter rollouts for small budgets)."""
+
+    n_steps: int = 256
+    batch_size: int = 64
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    ent_coef: float = 0.0
+    image_size: int = 64
+    max_episode_steps: int = 150
+    eval_episodes: int = 20
+
+    def ppo_kwargs(self) -> dict[str, Any]:
+        return {
+            "n_steps": self.n_steps,
+            "batch_size": self.batch_size,
+            "n_epochs": self.n_epochs,
+            "learning_rate": self.learning_rate,
+            "gamma": self.gamma,
+            "ent_coef": self.ent_coef,
+        }
+
+    def env_kwargs(self) -> dict[str, Any]:
+        return {"image_size": self.image_size, "max_episode_steps": self.max_episode_steps}
+
+
+PRESETS: dict[str, PPOConfig] = {
+    "default": PPOConfig(),
+    "tiny": PPOConfig(n_steps=16, batch_size=16, n_epochs=1, image_size=36, eval_episodes=2),
+}
+
+
+def get_config(preset: str = "default", **overrides: Any) -> PPOConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown PPO preset {preset!r}; choose from {sorted(PRESETS)}")
+    return replace(PRESETS[preset], **overrides)
+
+
+def _learn(
+    agent: PPO,
+    eval_venv: VecEnv,
+    config: PPOConfig,
+    steps: int,
+    folder: Path,
+    eval_every: int,
+    callbacks: Sequence[BaseCallback],
+) -> PPO:
+    curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
+    agent.learn(total_timesteps=steps, callback=CallbackList([curve, *callbacks]))
+    agent.save(folder / MODEL_FILE)
+    return agent
+
+
+def _task_venv(env_id: str, config: PPOConfig, model: RewardModel, seed: int) -> VecEnv:
+    kwargs = {"reward_type": "shaped", **config.env_kwargs()}
+    venv = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs=kwargs)
+    return condition_on_instruction(venv, model=model)
+
+
+def pretrain(
+    config: PPOConfig, alpha: float, novelty: str, steps: int, folder: Path, model: RewardModel,
+    seed: int = 0, prompt_style: int = 2, eval_every: int = 5_000,
+    callbacks: Sequence[BaseCallback] = (),
+) -> PPO:  # fmt: skip
+    """PPO on ``alpha * r_RND + (1 - alpha) * r_LAMP``; evaluations log the pretraining env's
+    reach-and-grasp return on unseen scenes."""
+    if novelty != "rnd" and alpha > 0:
+        raise ValueError("PPO's novelty is RND only: use the rnd, lamp-with-rnd or vlm arms")
+    env_kwargs = {"max_episode_steps": config.max_episode_steps}
+    venv = make_pretrain_venv(
+        lamp_envs.PRETRAIN_ENV_ID, n_envs=1, alpha=alpha, model=model,
+        prompt_style=prompt_style, image_size=config.image_size, seed=seed, env_kwargs=env_kwargs,
+    )  # fmt: skip
+    eval_venv = make_vec_env(
+        lamp_envs.PRETRAIN_ENV_ID, n_envs=1, seed=EVAL_SEED_BASE,
+        env_kwargs={"image_size": config.image_size, **env_kwargs},
+    )  # fmt: skip
+    eval_venv = LanguageRewardVecWrapper(eval_venv, model, prompt_style=prompt_style, seed=seed)
+    agent = PPO(
+        "MultiInputPolicy", venv, seed=seed, device="cpu",
+        policy_kwargs={"share_features_extractor": False}, **config.ppo_kwargs(),
+    )  # fmt: skip
+    return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
+
+
+def train(
+    env_id: str, config: PPOConfig, steps: int, folder: Path, model: RewardModel,
+    pretrained: Path | None = None, seed: int = 0, eval_every: int = 5_000,
+    callbacks: Sequence[BaseCallback] = (),
+) -> PPO:  # fmt: skip
+    """From scratch (every part trained), or finetuning ``pretrained`` (its ``model.zip``) with
+    the critic's body frozen, conditioned on the task's first instruction."""
+    eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE)
+    if pretrained is None:
+        agent = PPO(
+            "MultiInputPolicy", _task_venv(env_id, config, model, seed), seed=seed,
+            device="cpu", policy_kwargs={"share_features_extractor": False},
+            **config.ppo_kwargs(),
+        )  # fmt: skip
+        return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
+    curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
+    agent = finetune(
+        pretrained / MODEL_FILE, env_id, total_timesteps=steps, freeze_value_body=True,
+        seed=seed, model=model, env_kwargs=config.env_kwargs(),
+        callback=CallbackList([curve, *callbacks]), **config.ppo_kwargs(),
+    )  # fmt: skip
+    agent.save(folder / MODEL_FILE)
+    return agent
+
+
+__all__ = ["PRESETS", "PPOConfig", "get_config", "pretrain", "train"]
