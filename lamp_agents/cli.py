@@ -16,7 +16,7 @@ import importlib
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS, default_logdir
+from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.locks import LogdirInUse
 from lamp_envs import PRETRAIN_ENV_ID
 
@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"one of {', '.join(PRESETS)} (default %(default)s)",
     )
     exp.add_argument(
-        "--agent", default=DEFAULT_AGENT, choices=["feature-sac", "ppo", "mwm"],
+        "--agent", default=DEFAULT_AGENT, choices=list(RUNNERS),
         help="the agent every arm uses",
     )  # fmt: skip
     exp.add_argument(

@@ -156,13 +156,87 @@ class PPORunner:
         )  # fmt: skip
 
 
-RUNNERS: dict[str, type] = {"feature-sac": FeatureSACRunner, "ppo": PPORunner}
-NOT_YET = {"mwm": "MWM has no from-scratch training yet (the scratch arm)"}
+class MWMRunner:
+    """The paper's agent (:mod:`lamp_agents.mwm`). Its own ``metrics.csv`` evaluations become
+    the folder's ``curve.csv``; its steps are reported when a run ends (it has no callbacks).
+    The experiment's ``default`` agent preset is MWM's ``small``."""
+
+    @staticmethod
+    def config_class() -> type:
+        from lamp_agents.mwm.config import MWMConfig
+
+        return MWMConfig
+
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        overrides: dict[str, Any],
+        reward_checkpoints: dict[str, str],
+        tune_instruction: int = 0,
+    ) -> None:
+        from lamp_agents.mwm.config import get_config
+
+        preset = "small" if config.agent_preset == "default" else config.agent_preset
+        self.schedule = {"eval_every": config.eval_every, "eval_episodes": config.eval_episodes}
+        self.agent = get_config(preset, **{**self.schedule, **overrides})
+        self.config, self.tune_instruction = config, tune_instruction
+        self.reward_checkpoints = reward_checkpoints
+
+    def _model(self, name: str = "builtin") -> Any:
+        from lamp_rewards import load_reward_model
+
+        return load_reward_model(name, self.reward_checkpoints.get(name), device="cpu")
+
+    @staticmethod
+    def _write_curve(folder: Path) -> None:
+        from lamp_agents.experiment.storage import append_rows, read_rows
+        from lamp_agents.sb3.evaluation import CURVE_COLUMNS, CURVE_FILE
+
+        evaluations = [r for r in read_rows(folder / "metrics.csv") if r["kind"] == "eval"]
+        append_rows(folder / CURVE_FILE, CURVE_COLUMNS, evaluations)
+
+    def pretrain(self, job: Pretraining, folder: Path, report: Report) -> None:
+        from dataclasses import replace
+
+        from lamp_agents.mwm.train import pretrain
+
+        arm = ARMS[job.arm]
+        exploration = arm.novelty if arm.alpha > 0 else "none"
+        result = pretrain(
+            replace(self.agent, exploration=exploration, alpha=arm.alpha), folder,
+            steps=self.config.pretrain_steps, seed=job.seed,
+            reward_model=self._model(job.reward_model), prompt_style=job.prompt_style,
+            max_episode_steps=self.config.max_episode_steps, progress=False,
+        )  # fmt: skip
+        report(result.env_steps)
+        self._write_curve(folder)
+
+    def train(self, run: Run, pretrained: Path | None, folder: Path, report: Report) -> None:
+        from lamp_agents.mwm.train import finetune, train_from_scratch
+
+        common = {
+            "steps": self.config.finetune_steps,
+            "seed": run.seed,
+            "max_episode_steps": self.config.max_episode_steps,
+            "progress": False,
+        }
+        if pretrained is None:
+            result = train_from_scratch(self.agent, run.task, folder, **common)
+        else:
+            assert run.pretraining is not None
+            result = finetune(
+                pretrained / "checkpoint.pt", run.task, folder,
+                tune_instruction=self.tune_instruction,
+                reward_model=self._model(run.pretraining.reward_model), **common, **self.schedule,
+            )  # fmt: skip
+        report(result.env_steps)
+        self._write_curve(folder)
+
+
+RUNNERS: dict[str, type] = {"feature-sac": FeatureSACRunner, "ppo": PPORunner, "mwm": MWMRunner}
 
 
 def _check_agent(name: str) -> None:
-    if name in NOT_YET:
-        raise ValueError(f"--agent {name}: {NOT_YET[name]}; use --agent feature-sac")
     if name not in RUNNERS:
         raise ValueError(f"unknown agent {name!r}; valid: {', '.join(RUNNERS)}")
 

@@ -138,10 +138,15 @@ class MWMAgent(nn.Module):
 
     # --- finetuning ----------------------------------------------------------------------
 
-    def start_finetuning(self) -> None:
-        """The paper's finetuning: task reward only, no exploration, critic linear probe."""
+    def start_task_training(self) -> None:
+        """Training on a task from scratch: task reward only, no exploration, every part
+        (the critic included) trained."""
         self.reward_key = "reward"
         self.explorer = None
+
+    def start_finetuning(self) -> None:
+        """The paper's finetuning: task reward only, no exploration, critic linear probe."""
+        self.start_task_training()
         self.actor_critic.linear_probe_critic()
 
     # --- data ------------------------------------------------------------------------------

@@ -1,5 +1,6 @@
-"""``lamp pretrain|finetune --agent mwm`` and ``lamp curves``: the MWM agent's commands.
+"""``lamp train|pretrain|finetune --agent mwm`` and ``lamp curves``: the MWM agent's commands.
 
+    lamp train --agent mwm --preset small --env LampReachTarget-v0 --steps 30000 --logdir runs/s
     lamp pretrain --agent mwm --preset small --steps 30000 --logdir runs/pretrain
     lamp pretrain --agent mwm --preset small --set exploration=rnd alpha=0.5 --logdir runs/rnd
     lamp finetune --agent mwm --checkpoint runs/pretrain/checkpoint.pt --env LampPickUpCup-v0 \
@@ -38,7 +39,22 @@ def _print_result(result: Any) -> int:
 
 
 def train(args: argparse.Namespace) -> int:
-    raise ValueError("training MWM from scratch is not built yet: use --agent feature-sac")
+    from lamp_agents.mwm.config import get_config
+    from lamp_agents.mwm.train import train_from_scratch
+
+    config = get_config(args.preset or DEFAULT_PRESET, **parse_assignments(MWMConfig, args.set))
+    result = train_from_scratch(
+        config,
+        args.env,
+        args.logdir,
+        steps=args.steps,
+        seed=args.seed,
+        reward_model=_reward_model(args),
+        device=args.device,
+        max_episode_steps=args.max_episode_steps,
+        progress=not args.no_progress,
+    )
+    return _print_result(result)
 
 
 def pretrain(args: argparse.Namespace) -> int:

@@ -302,6 +302,38 @@ def pretrain(
                                  logdir, seed, progress)
 
 
+def train_from_scratch(
+    config: MWMConfig,
+    env_id: str,
+    logdir: str | Path,
+    steps: int = 100_000,
+    seed: int = 0,
+    reward_model: RewardModel | None = None,
+    device: str = "cpu",
+    max_episode_steps: int | None = None,
+    progress: bool = True,
+) -> RunResult:
+    """Every part trained on ``env_id``'s task reward, the critic included (the paper's scratch
+    baseline), conditioned on the task's first instruction; a logdir with a run resumes it."""
+    if env_id not in lamp_envs.TASK_ENV_IDS:
+        tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
+        raise ValueError(f"{env_id!r} is not a downstream task: {tasks}")
+    with hold_logdir(logdir) as logdir:  # one process per logdir
+        torch.manual_seed(seed)
+        model = load_reward_model() if reward_model is None else reward_model
+        instruction = lamp_envs.instructions(env_id)[0]
+        env = make_env(env_id, model, config.image_size, instruction=instruction,
+                       max_episode_steps=max_episode_steps)
+        eval_env = make_env(env_id, model, config.image_size, instruction=instruction, render=True,
+                            max_episode_steps=max_episode_steps)
+        agent = MWMAgent(config, env.observation_space, env.action_space, "reward", device)
+        agent.start_task_training()
+        replay = Replay(logdir / "replay", config.replay_capacity, seed=seed)
+        extra = {"kind": "scratch", "env_id": env_id, "instruction": instruction, "seed": seed}
+        return _resume_and_train(agent, env, eval_env, replay, _saved_run(logdir), extra, steps,
+                                 logdir, seed, progress)
+
+
 def choose_instruction(
     agent: MWMAgent, env_id: str, model: RewardModel, candidates: int, seed: int,
     max_episode_steps: int | None = None,
@@ -380,4 +412,4 @@ def finetune(
 
 
 __all__ = ["CHECKPOINT", "RunResult", "choose_instruction", "evaluate", "finetune", "pretrain",
-           "train"]
+           "train", "train_from_scratch"]

@@ -212,7 +212,7 @@ def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
         ("--preset", "huge", "tiny, quick, small, table, paper"),
         ("--prompt-styles", "9", "1, 2, 3, 4, 5, 6"),
         ("--set", "no_such_field=1", "FeatureSACConfig has no field"),
-        ("--agent", "mwm", "use --agent feature-sac"),
+        ("--agent", "dreamer", "invalid choice"),
         ("--reward-models", "r3m", "need --reward-checkpoint NAME=PATH"),
     ],
 )
@@ -226,15 +226,18 @@ def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys)
     assert not os.listdir(tmp_path)  # refused before anything was written
 
 
-def test_the_same_grid_runs_on_sb3_ppo(tmp_path, capsys):
-    argv = ["experiment", "--agent", "ppo", "--preset", "tiny", "--arms", "scratch", "rnd",
+@pytest.mark.parametrize(("agent", "arm"), [("ppo", "rnd"), ("mwm", "lamp")])
+def test_the_same_grid_runs_on_the_other_agents(agent, arm, tmp_path, capsys):
+    argv = ["experiment", "--agent", agent, "--preset", "tiny", "--arms", "scratch", arm,
             "--workers", "0", "--no-progress", "--logdir", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
     assert "2 run(s) finished" in capsys.readouterr().out
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert set(summary["arms"]) == {"scratch", "rnd"}
-    assert json.loads((tmp_path / "config.json").read_text())["agent"] == "ppo"
-    assert (tmp_path / "runs" / f"rnd_{TASK}_seed0" / "model.zip").exists()
+    assert set(summary["arms"]) == {"scratch", arm}
+    assert json.loads((tmp_path / "config.json").read_text())["agent"] == agent
+    steps = sorted(int(r["step"]) for r in rows(tmp_path / "results.csv") if r["arm"] == arm)
+    assert steps and steps[-1] >= 60
+    assert (tmp_path / "pretrain_curves.png").exists()
 
 
 def test_grid_counts_each_run_once_and_names_the_valid_arms():

@@ -182,6 +182,29 @@ def test_instruction_can_also_enter_actor_and_critic_directly():
     assert action.shape == (4,)
 
 
+def test_training_from_scratch_trains_the_critic_body():
+    agent = _agent()
+    body = [p.clone() for p in agent.actor_critic.critic[0].parameters()]
+    agent.start_task_training()
+    assert agent.explorer is None and agent.reward_key == "reward"
+    for _ in range(3):
+        agent.train_step(_batch(np.random.default_rng(3), 2, 8))
+    assert any(not torch.equal(b, a) for b, a in
+               zip(body, agent.actor_critic.critic[0].parameters(), strict=True))
+
+
+def test_training_from_scratch_through_the_cli(tmp_path, capsys):
+    logdir = tmp_path / "scratch"
+    args = _cli("train", "--env", "LampReachTarget-v0", "--steps", "36", "--logdir", str(logdir))
+    assert main(args) == 0
+    state = read_checkpoint(logdir / "checkpoint.pt")
+    assert state["kind"] == "scratch" and state["env_steps"] == 36
+    assert state["instruction"] == "reach the red target" and "explorer" not in state["parts"]
+    with pytest.raises(SystemExit):
+        main(_cli("train", "--env", "LampPretrain-v0", "--logdir", str(tmp_path / "bad")))
+    assert "is not a downstream task" in capsys.readouterr().err
+
+
 def test_finetuning_linear_probes_the_critic():
     agent = _agent()
     body = [p.clone() for p in agent.actor_critic.critic[0].parameters()]
