@@ -89,7 +89,7 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
             workers=args.workers,
             progress=not args.no_progress,
         )
-    except ValueError as error:
+    except (ValueError, OSError) as error:  # OSError: a logdir that is a file, or unwritable
         parser.error(str(error))  # exits with status 2 and the message (valid names included)
     print(f"{len(done)} run(s) finished in this call")
     return _plot(args, parser)
