@@ -208,6 +208,8 @@ def run_experiment(
     spec = AgentSpec(agent, config, dict(agent_overrides or {}), checkpoints, tune_instruction)
     spec.runner()  # a bad agent or config field fails here, before anything is written
     logdir = default_logdir(config.name) if logdir is None else Path(logdir)
+    if logdir.exists() and not logdir.is_dir():
+        raise ValueError(f"logdir {logdir} is a file, not a folder")
     logdir.mkdir(parents=True, exist_ok=True)
     settings = {  # what runs sharing a logdir agree on (its grid may grow)
         **{k: v for k, v in asdict(config).items() if k not in ("tasks", "seeds", "arms")},

@@ -250,6 +250,14 @@ def test_grid_counts_each_run_once_and_names_the_valid_arms():
     ]  # fmt: skip
 
 
+def test_a_logdir_that_is_a_file_is_a_usage_error(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit) as exit_info:
+        main([*ARGS, "--logdir", str(tmp_path / "file")])
+    assert exit_info.value.code == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+
+
 def test_a_logdir_refuses_another_configuration(logdir, capsys):
     before = (logdir / "results.csv").read_text()
     with pytest.raises(SystemExit) as exit_info:
