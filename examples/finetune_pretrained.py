@@ -1,13 +1,13 @@
 """LAMP end to end, briefly: pretrain PPO on the reward mix, save it, finetune on a task.
 
     python examples/finetune_pretrained.py [--steps 1024] [--finetune-steps 1024]
-        [--task LampReachTarget-v0] [--alpha 0.9] [--freeze-value-body]
+        [--task LampReachTarget-v0] [--alpha 0.9] [--linear-probe-critic]
 
 Pretraining runs on ``LampPretrain-v0`` with ``r = alpha * r_RND + (1 - alpha) * r_LAMP`` and a
 language-conditioned policy (``lang_embedding`` of each episode's sampled instruction).
 Finetuning conditions the policy on the task's own instruction and trains on its shaped reward.
 The critic's features extractor is kept separate (``share_features_extractor=False``) so that
-``--freeze-value-body`` freezes the whole critic body, as the paper's critic linear probe does.
+``--linear-probe-critic`` freezes the whole critic body, as the paper's critic linear probe does.
 """
 
 import argparse
@@ -27,7 +27,7 @@ parser.add_argument("--task", default="LampReachTarget-v0", choices=lamp_envs.EN
 parser.add_argument("--alpha", type=float, default=0.9, help="the RND share of the reward")
 parser.add_argument("--n-envs", type=int, default=2)
 parser.add_argument("--image-size", type=int, default=64)
-parser.add_argument("--freeze-value-body", action="store_true")
+parser.add_argument("--linear-probe-critic", action="store_true")
 parser.add_argument("--out", default=None, help="where to save the pretrained model (.zip)")
 parser.add_argument("--seed", type=int, default=0)
 args = parser.parse_args()
@@ -55,7 +55,7 @@ tuned = finetune(
     path,
     args.task,
     total_timesteps=args.finetune_steps,
-    freeze_value_body=args.freeze_value_body,
+    probe_critic=args.linear_probe_critic,
     n_envs=args.n_envs,
     seed=args.seed,
     model=model,

@@ -36,7 +36,7 @@ from lamp_agents.sb3.evaluation import (
     evaluate,
     progress_bar,
 )
-from lamp_agents.sb3.finetune import condition_on_instruction, freeze_critic_body
+from lamp_agents.sb3.finetune import condition_on_instruction, linear_probe_critic
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_rewards import RewardModel, load_reward_model
@@ -270,7 +270,7 @@ def start_finetuning(agent: SAC) -> None:
     on another scale: measured, a VLM-only pretraining returns about -390 per episode where the
     task's shaped reward gives -4 to -20) — and the temperature restarts at SAC's initial 1.0
     for the same reason. The actor keeps its pretrained weights and trains fully."""
-    freeze_critic_body(agent)
+    linear_probe_critic(agent)
     critic = agent.policy.critic
     with torch.no_grad():
         for q_net in critic.q_networks:

@@ -7,7 +7,7 @@ from lamp_agents.sb3.finetune import (
     check_spaces,
     condition_on_instruction,
     finetune,
-    freeze_critic_body,
+    linear_probe_critic,
     load_for_finetuning,
 )
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
@@ -21,7 +21,7 @@ __all__ = [
     "check_spaces",
     "condition_on_instruction",
     "finetune",
-    "freeze_critic_body",
+    "linear_probe_critic",
     "load_for_finetuning",
     "make_pretrain_venv",
 ]

@@ -5,8 +5,8 @@ its observations carry ``lang_embedding``. Downstream, the instruction is fixed 
 ``task.instructions[0]`` by default), so :func:`condition_on_instruction` appends that one
 instruction's embedding to every observation, and the reward is the task's shaped reward.
 
-``freeze_value_body=True`` is the paper's critic linear probe: the value MLP body
-(``policy.mlp_extractor.value_net``, and the value features extractor
+``probe_critic=True`` is the paper's critic linear probe (:func:`linear_probe_critic`): the value
+MLP body (``policy.mlp_extractor.value_net``, and the value features extractor
 ``policy.vf_features_extractor`` when the policy was built with
 ``share_features_extractor=False``) gets ``requires_grad=False``, so only the value head
 ``policy.value_net`` (and the actor) train. With SB3's default shared features extractor the CNN
@@ -120,7 +120,7 @@ def check_spaces(path: str | PathLike, venv: VecEnv) -> None:
         )
 
 
-def freeze_critic_body(model: PPO | SAC) -> list[str]:
+def linear_probe_critic(model: PPO | SAC) -> list[str]:
     """The paper's critic linear probe: freeze the critic's body, keep its output layer
     trainable; return the frozen parameters' names.
 
@@ -146,7 +146,7 @@ def freeze_critic_body(model: PPO | SAC) -> list[str]:
 def load_for_finetuning(
     pretrained_path: str | PathLike,
     venv: VecEnv,
-    freeze_value_body: bool = False,
+    probe_critic: bool = False,
     device: str = "cpu",
     **ppo_kwargs: Any,
 ) -> PPO:
@@ -155,8 +155,8 @@ def load_for_finetuning(
     ``ppo_kwargs`` override saved hyperparameters (e.g. ``n_steps``, ``batch_size``)."""
     check_spaces(pretrained_path, venv)
     model = PPO.load(pretrained_path, env=venv, device=device, **ppo_kwargs)
-    if freeze_value_body:
-        freeze_critic_body(model)
+    if probe_critic:
+        linear_probe_critic(model)
     return model
 
 
@@ -165,7 +165,7 @@ def finetune(
     env_id: str,
     instruction: str | None = None,
     total_timesteps: int = 2048,
-    freeze_value_body: bool = False,
+    probe_critic: bool = False,
     n_envs: int = 1,
     seed: int = 0,
     model: RewardModel | None = None,
@@ -190,7 +190,7 @@ def finetune(
     if isinstance(expected_obs, spaces.Dict) and LANG_KEY in expected_obs.spaces:
         venv = condition_on_instruction(venv, model=model, instruction=instruction)
     agent = load_for_finetuning(
-        pretrained_path, venv, freeze_value_body, device=device, **ppo_kwargs
+        pretrained_path, venv, probe_critic, device=device, **ppo_kwargs
     )
     agent.set_random_seed(seed)
     agent.learn(total_timesteps=total_timesteps, callback=callback)
@@ -203,7 +203,7 @@ __all__ = [
     "checkpoint_spaces",
     "condition_on_instruction",
     "finetune",
-    "freeze_critic_body",
+    "linear_probe_critic",
     "load_for_finetuning",
     "task_instructions",
 ]

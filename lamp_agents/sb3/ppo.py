@@ -131,7 +131,7 @@ def train(
         return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
     curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
     agent = finetune(
-        pretrained / MODEL_FILE, env_id, total_timesteps=steps, freeze_value_body=True,
+        pretrained / MODEL_FILE, env_id, total_timesteps=steps, probe_critic=True,
         seed=seed, model=model, env_kwargs=config.env_kwargs(),
         callback=CallbackList([curve, *callbacks]), **config.ppo_kwargs(),
     )  # fmt: skip

@@ -178,7 +178,7 @@ def test_finetune_starts_from_the_pretrained_policy(pretrained, model):
     assert np.allclose(got, want)
 
 
-def test_freeze_value_body_keeps_the_critic_body(pretrained, model):
+def test_linear_probe_critic_keeps_the_critic_body(pretrained, model):
     path, agent = pretrained
     body = {k: v.clone() for k, v in agent.policy.mlp_extractor.value_net.state_dict().items()}
     head = {k: v.clone() for k, v in agent.policy.value_net.state_dict().items()}
@@ -186,7 +186,7 @@ def test_freeze_value_body_keeps_the_critic_body(pretrained, model):
         path,
         "LampReachTarget-v0",
         total_timesteps=16,
-        freeze_value_body=True,
+        probe_critic=True,
         model=model,
         **TINY_PPO,
     )
