@@ -11,6 +11,7 @@ insides.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -27,14 +28,9 @@ class AgentRunner(Protocol):
     def train(self, run: Run, pretrained: Path | None, folder: Path, report: Report) -> None: ...
 
 
-class FeatureSACRunner:
-    """feature-SAC (:mod:`lamp_agents.feature_sac`), the default agent."""
-
-    @staticmethod
-    def config_class() -> type:
-        from lamp_agents.feature_sac.config import FeatureSACConfig
-
-        return FeatureSACConfig
+class _Runner:
+    """What the runners share: the experiment's budget, the agent's config (its preset, the
+    budget's episode length and evaluation size, the user's ``--set``), the reward models."""
 
     def __init__(
         self,
@@ -43,18 +39,41 @@ class FeatureSACRunner:
         reward_checkpoints: dict[str, str],
         tune_instruction: int = 0,
     ) -> None:
-        from lamp_agents.feature_sac.config import get_config
-
         self.config, self.tune_instruction = config, tune_instruction
         self.reward_checkpoints = reward_checkpoints
-        self.agent = get_config(
-            config.agent_preset,
-            **{
-                "max_episode_steps": config.max_episode_steps,
-                "eval_episodes": config.eval_episodes,
-                **overrides,
-            },
+        budget = {"max_episode_steps": config.max_episode_steps}
+        budget |= {"eval_every": config.eval_every, "eval_episodes": config.eval_episodes}
+        known = {f.name for f in fields(self.config_class())}
+        self.agent = self._agent_config(
+            config.agent_preset, {**{k: v for k, v in budget.items() if k in known}, **overrides}
         )
+
+    @staticmethod
+    def config_class() -> type:
+        raise NotImplementedError
+
+    def _agent_config(self, preset: str, values: dict[str, Any]) -> Any:
+        raise NotImplementedError
+
+    def _model(self, name: str = "builtin") -> Any:
+        from lamp_rewards import load_reward_model
+
+        return load_reward_model(name, self.reward_checkpoints.get(name), device="cpu")
+
+
+class FeatureSACRunner(_Runner):
+    """feature-SAC (:mod:`lamp_agents.feature_sac`), the default agent."""
+
+    @staticmethod
+    def config_class() -> type:
+        from lamp_agents.feature_sac.config import FeatureSACConfig
+
+        return FeatureSACConfig
+
+    def _agent_config(self, preset: str, values: dict[str, Any]) -> Any:
+        from lamp_agents.feature_sac.config import get_config
+
+        return get_config(preset, **values)
 
     def _callbacks(self, report: Report) -> list[Any]:
         from lamp_agents.sb3.evaluation import StepReporter
@@ -98,7 +117,7 @@ class FeatureSACRunner:
             )  # fmt: skip
 
 
-class PPORunner:
+class PPORunner(_Runner):
     """SB3 PPO on pixels (:mod:`lamp_agents.sb3.ppo`): RND is its only novelty, so the
     ``p2e`` arm is refused."""
 
@@ -108,31 +127,12 @@ class PPORunner:
 
         return PPOConfig
 
-    def __init__(
-        self,
-        config: ExperimentConfig,
-        overrides: dict[str, Any],
-        reward_checkpoints: dict[str, str],
-        tune_instruction: int = 0,
-    ) -> None:
+    def _agent_config(self, preset: str, values: dict[str, Any]) -> Any:
         from lamp_agents.sb3.ppo import get_config
 
-        if tune_instruction:
+        if self.tune_instruction:
             raise ValueError("--tune-instruction is not built for --agent ppo")
-        self.config, self.reward_checkpoints = config, reward_checkpoints
-        self.agent = get_config(
-            config.agent_preset,
-            **{
-                "max_episode_steps": config.max_episode_steps,
-                "eval_episodes": config.eval_episodes,
-                **overrides,
-            },
-        )
-
-    def _model(self, name: str = "builtin") -> Any:
-        from lamp_rewards import load_reward_model
-
-        return load_reward_model(name, self.reward_checkpoints.get(name), device="cpu")
+        return get_config(preset, **values)
 
     def pretrain(self, job: Pretraining, folder: Path, report: Report) -> None:
         from lamp_agents.sb3.evaluation import StepReporter
@@ -156,7 +156,7 @@ class PPORunner:
         )  # fmt: skip
 
 
-class MWMRunner:
+class MWMRunner(_Runner):
     """The paper's agent (:mod:`lamp_agents.mwm`). Its own ``metrics.csv`` evaluations become
     the folder's ``curve.csv``; its steps are reported when a run ends (it has no callbacks).
     The experiment's ``default`` agent preset is MWM's ``small``."""
@@ -167,25 +167,12 @@ class MWMRunner:
 
         return MWMConfig
 
-    def __init__(
-        self,
-        config: ExperimentConfig,
-        overrides: dict[str, Any],
-        reward_checkpoints: dict[str, str],
-        tune_instruction: int = 0,
-    ) -> None:
+    def _agent_config(self, preset: str, values: dict[str, Any]) -> Any:
         from lamp_agents.mwm.config import get_config
 
-        preset = "small" if config.agent_preset == "default" else config.agent_preset
-        self.schedule = {"eval_every": config.eval_every, "eval_episodes": config.eval_episodes}
-        self.agent = get_config(preset, **{**self.schedule, **overrides})
-        self.config, self.tune_instruction = config, tune_instruction
-        self.reward_checkpoints = reward_checkpoints
-
-    def _model(self, name: str = "builtin") -> Any:
-        from lamp_rewards import load_reward_model
-
-        return load_reward_model(name, self.reward_checkpoints.get(name), device="cpu")
+        # A finetuning takes its sizes from the checkpoint, but the budget's evaluations.
+        self.schedule = {k: values[k] for k in ("eval_every", "eval_episodes")}
+        return get_config("small" if preset == "default" else preset, **values)
 
     @staticmethod
     def _write_curve(folder: Path) -> None:
