@@ -9,16 +9,22 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
 from lamp_agents.settings import parse_assignments
 
 
-def _config(args: argparse.Namespace) -> FeatureSACConfig:
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """``--set`` fields, and ``--max-episode-steps`` (a config field of this agent)."""
     overrides = parse_assignments(FeatureSACConfig, args.set)
     if args.max_episode_steps is not None:
         overrides["max_episode_steps"] = args.max_episode_steps
-    return get_config(args.preset or "default", **overrides)
+    return overrides
+
+
+def _config(args: argparse.Namespace) -> FeatureSACConfig:
+    return get_config(args.preset or "default", **_overrides(args))
 
 
 def _report(logdir: str) -> int:
@@ -35,6 +41,7 @@ def train(args: argparse.Namespace) -> int:
 
     train_from_scratch(
         args.env, _config(args), args.steps, args.logdir, seed=args.seed,
+        reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
         eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
     )  # fmt: skip
     return _report(args.logdir)
@@ -61,14 +68,11 @@ def finetune(args: argparse.Namespace) -> int:
 
     if args.preset is not None:
         raise ValueError("feature-SAC finetuning takes the pretraining's config: use --set")
-    overrides = parse_assignments(FeatureSACConfig, args.set)
-    if args.max_episode_steps is not None:
-        overrides["max_episode_steps"] = args.max_episode_steps
     run(
         args.checkpoint, args.env, args.steps, args.logdir, seed=args.seed,
         instruction=args.instruction, tune_instruction=args.tune_instruction,
         eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
-        **overrides,
+        **_overrides(args),
     )  # fmt: skip
     return _report(args.logdir)
 

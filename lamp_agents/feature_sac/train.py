@@ -203,15 +203,20 @@ def train_from_scratch(
     steps: int,
     logdir: str | Path,
     seed: int = 0,
+    reward_model: str = "builtin",
+    reward_checkpoint: str | None = None,
     eval_every: int = 5_000,
     device: str = "cpu",
     progress: bool = True,
     callbacks: Sequence[BaseCallback] = (),
 ) -> SAC:
-    """SAC with every part trained (actor, both critics, temperature) on ``env_id``."""
+    """SAC with every part trained (actor, both critics, temperature) on ``env_id``; the
+    instruction is embedded by ``reward_model``'s text encoder."""
     _check_task(env_id)
-    with _run_dir(logdir, config, steps, kind="scratch", env_id=env_id, seed=seed) as logdir:
-        models = Models(config, device=device)
+    models = Models(config, reward_model, reward_checkpoint, device)
+    with _run_dir(
+        logdir, config, steps, kind="scratch", env_id=env_id, seed=seed, **models.settings
+    ) as logdir:
         venv = make_task_venv(env_id, config, models, seed)
         eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, n_envs=1)
         agent = new_agent(config, venv, seed, device)
