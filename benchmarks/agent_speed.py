@@ -81,9 +81,8 @@ def replay_bytes_ratio(episodes: int = 2) -> tuple[float, int]:
     """Replay bytes per stored transition / raw bytes of one observation (real episodes)."""
     import gymnasium as gym
 
-    from lamp_agents.mwm.envs import InstructionWrapper
     from lamp_agents.replay import EpisodeRecorder, Replay
-    from lamp_rewards.models import load_reward_model
+    from lamp_rewards import InstructionWrapper, load_reward_model
 
     env = InstructionWrapper(gym.make("lamp_envs:LampPretrain-v0"), load_reward_model())
     replay, recorder = Replay(None), EpisodeRecorder()

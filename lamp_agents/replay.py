@@ -31,8 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from lamp_rewards.models.base import RewardModel
-from lamp_rewards.wrappers import LANG_KEY, relabel_episode
+from lamp_rewards import LANG_KEY, RewardModel, relabel_episode
 
 Episode = dict[str, Any]
 

@@ -46,6 +46,7 @@ import lamp_envs
 from lamp_rewards.models import load_reward_model
 from lamp_rewards.models.base import RewardModel, fast_inference
 from lamp_rewards.prompts import PromptSampler
+from lamp_rewards.running_stats import RunningMeanStd
 
 REWARD_MODES = ("replace", "add")
 LANG_KEY = "lang_embedding"
@@ -56,6 +57,12 @@ Prompts = Sequence[str] | str | PathLike | None
 
 
 # --- input checks -----------------------------------------------------------------------------
+
+
+def check_reward_mode(reward_mode: str) -> None:
+    """``"replace"`` (the reward is the term alone) or ``"add"`` (the env's reward plus it)."""
+    if reward_mode not in REWARD_MODES:
+        raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {reward_mode!r}")
 
 
 def check_finite(values: torch.Tensor | np.ndarray, what: str) -> None:
@@ -197,25 +204,6 @@ def _prompt_rng(wrapper_seed: int | None, reset_seed: int) -> np.random.Generato
 # --- reward arithmetic and per-episode state (shared by both wrappers) ------------------------
 
 
-@dataclass
-class RunningMeanStd:
-    """Welford's running mean and population standard deviation of a stream of scalars."""
-
-    count: int = 0
-    mean: float = 0.0
-    m2: float = 0.0
-
-    def update(self, value: float) -> None:
-        self.count += 1
-        delta = value - self.mean
-        self.mean += delta / self.count
-        self.m2 += delta * (value - self.mean)
-
-    @property
-    def std(self) -> float:
-        return math.sqrt(self.m2 / self.count) if self.count else 0.0
-
-
 class _RewardShaper:
     """Raw VLM scores -> rewards: optional per-instruction standardisation, then mode and scale.
 
@@ -225,8 +213,7 @@ class _RewardShaper:
     """
 
     def __init__(self, reward_mode: str, scale: float, standardize: bool):
-        if reward_mode not in REWARD_MODES:
-            raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {reward_mode!r}")
+        check_reward_mode(reward_mode)
         if not math.isfinite(scale):
             raise ValueError(f"scale must be finite, got {scale}")
         self.reward_mode = reward_mode
@@ -238,7 +225,7 @@ class _RewardShaper:
         if self.stats is not None:
             stats = self.stats.setdefault(instruction, RunningMeanStd())
             stats.update(vlm_reward)
-            term = (vlm_reward - stats.mean) / (stats.std + STD_EPS)
+            term = float((vlm_reward - stats.mean) / (stats.std + STD_EPS))
         term *= self.scale
         return term if self.reward_mode == "replace" else float(env_reward) + term
 
@@ -719,8 +706,15 @@ def relabel_episode(
 __all__ = [
     "LANG_KEY",
     "REWARD_MODES",
+    "EpisodeScorer",
+    "FrameSource",
+    "LanguageReward",
     "LanguageRewardWrapper",
-    "RunningMeanStd",
+    "Prompts",
     "VectorLanguageRewardWrapper",
+    "check_frame",
+    "check_reward_mode",
+    "instruction_embedding",
     "relabel_episode",
+    "with_lang_space",
 ]

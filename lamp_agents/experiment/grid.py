@@ -180,8 +180,7 @@ def make_grid(
 ) -> list[Run]:
     """Every run, each once (repeated names on the command line count once); ``scratch`` does
     not pretrain, so it runs once per task and seed whatever the ablation."""
-    from lamp_rewards import MODEL_LOADERS
-    from lamp_rewards.prompts import PROMPT_STYLES
+    from lamp_rewards import MODEL_LOADERS, PROMPT_STYLES
 
     check_choices("arm", arms, ARMS)
     check_choices("task", tasks, TASK_IDS)

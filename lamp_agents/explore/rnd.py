@@ -9,6 +9,10 @@ which is large on rarely seen observations and shrinks as the predictor learns t
 ``norm`` standardises each pixel with a running mean and std and clips to [-5, 5], so the random
 target's outputs have a useful spread. The paper's table: embedding 512, the predictor's extra
 Dense 256, Adam lr 3e-4 with a 2500-update warmup.
+
+The one normalisation of the bonus, for every agent, is the reference's reward normaliser: divide
+by a running mean of its magnitude (``StreamNorm``, momentum 0.99), so its scale stays stable
+while the predictor, and with it the raw bonus, shrinks.
 """
 
 from __future__ import annotations
@@ -19,11 +23,13 @@ import math
 import torch
 from torch import nn
 
-from lamp_agents.nets import Optimizer, OptimizerConfig
+from lamp_agents.nets import Optimizer, OptimizerConfig, StreamNorm
+from lamp_rewards import RunningMeanStd
 
 OBS_CLIP = 5.0
 MIN_IMAGE_SIZE = 36  # the Nature-CNN's 8/4, 4/2, 3/1 convolutions need at least 36x36 pixels
 RND_OPTIMIZER = OptimizerConfig(lr=3e-4, warmup=2500)  # the paper's RND table
+BONUS_NORM_MOMENTUM = 0.99  # the reference's reward normaliser
 
 
 def nature_cnn(in_channels: int) -> nn.Sequential:
@@ -75,40 +81,12 @@ class RNDNetworks(nn.Module):
         return (self.predictor(x) - self.target(x)).pow(2).mean(dim=1)
 
 
-class RunningMeanStd(nn.Module):
-    """Running mean and variance of a stream of batches (Chan et al.'s parallel combination, as
-    SB3's ``RunningMeanStd``), held in float64 buffers so they follow ``.to(device)`` and
-    checkpoint in ``state_dict``."""
-
-    def __init__(self, shape: tuple[int, ...] = (), epsilon: float = 1e-4):
-        super().__init__()
-        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
-        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(epsilon, dtype=torch.float64))
-
-    @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
-        """Fold in ``x`` [..., *shape] (every leading index is one sample)."""
-        x = x.reshape(-1, *self.mean.shape).float()
-        n = x.shape[0]
-        batch_mean, batch_var = x.mean(dim=0).double(), x.var(dim=0, correction=0).double()
-        delta = batch_mean - self.mean
-        total = self.count + n
-        m2 = self.var * self.count + batch_var * n + delta.pow(2) * self.count * n / total
-        self.mean += delta * n / total
-        self.var.copy_(m2 / total)
-        self.count.copy_(total)
-
-    @property
-    def std(self) -> torch.Tensor:
-        return self.var.sqrt()
-
-
 class RND(nn.Module):
     """RND's networks, observation normaliser, bonus scale, and the predictor's training step.
 
     Images are uint8 ``[..., H, W, C]`` tensors; bonuses come back with the leading shape. The
-    predictor's optimiser state is saved with the module (``state_dict()["_extra_state"]``).
+    predictor's optimiser state and the pixel statistics are saved with the module
+    (``state_dict()["_extra_state"]``).
     """
 
     def __init__(
@@ -125,7 +103,7 @@ class RND(nn.Module):
         self.normalize_obs = normalize_obs
         self.networks = RNDNetworks(image_shape, embedding_dim, hidden_dim)
         self.obs_rms = RunningMeanStd((channels, height, width))
-        self.bonus_rms = RunningMeanStd()
+        self.bonus_norm = StreamNorm(BONUS_NORM_MOMENTUM)
         self.optimizer = Optimizer(self.networks.predictor.parameters(), optimizer, name="rnd")
 
     def normalize(self, images: torch.Tensor) -> torch.Tensor:
@@ -134,7 +112,8 @@ class RND(nn.Module):
         x = images.reshape(-1, *self.image_shape).permute(0, 3, 1, 2).float()
         if not self.normalize_obs:
             return x / 255.0
-        mean, std = self.obs_rms.mean.float(), self.obs_rms.std.float()
+        mean = torch.as_tensor(self.obs_rms.mean, dtype=torch.float32, device=x.device)
+        std = torch.as_tensor(self.obs_rms.std, dtype=torch.float32, device=x.device)
         return ((x - mean) / (std + 1e-8)).clamp(-OBS_CLIP, OBS_CLIP)
 
     @torch.no_grad()
@@ -144,34 +123,37 @@ class RND(nn.Module):
 
     @torch.no_grad()
     def normalized_bonus(self, images: torch.Tensor) -> torch.Tensor:
-        """``b(o) / std(b)``, the running std over every bonus :meth:`update` has seen: a
-        stable scale while the predictor (and so the raw bonus) keeps shrinking."""
-        return self.bonus(images) / (self.bonus_rms.std.float() + 1e-8)
+        """``b(o) / mag``, ``mag`` the running mean of ``|b|`` over the batches :meth:`update`
+        has seen (see the module docs)."""
+        return self.bonus_norm(self.bonus(images), update=False)
 
     def update(self, images: torch.Tensor) -> dict[str, float]:
         """Fold the batch into the pixel statistics, then one predictor step on its mean bonus
-        (whose values also update the bonus std)."""
+        (whose values also update the bonus's running magnitude)."""
         if self.normalize_obs:
-            self.obs_rms.update(images.reshape(-1, *self.image_shape).permute(0, 3, 1, 2))
+            pixels = images.reshape(-1, *self.image_shape).permute(0, 3, 1, 2).float()
+            moments = pixels.mean(dim=0), pixels.var(dim=0, correction=0)
+            self.obs_rms.update_from_moments(*(m.cpu().numpy() for m in moments), len(pixels))
         errors = self.networks(self.normalize(images))
-        self.bonus_rms.update(errors.detach())
+        self.bonus_norm(errors.detach())
         metrics = self.optimizer.step(errors.mean())
-        return {**metrics, "rnd_bonus_std": self.bonus_rms.std.item()}
+        return {**metrics, "rnd_bonus_scale": self.bonus_norm.mag.item()}
 
     def get_extra_state(self) -> dict:
-        return self.optimizer.state_dict()
+        return {"optimizer": self.optimizer.state_dict(), "obs_rms": self.obs_rms.state_dict()}
 
     def set_extra_state(self, state: dict) -> None:
         # A copy: the optimiser's load keeps the given moment tensors, which may be live ones.
-        self.optimizer.load_state_dict(copy.deepcopy(state))
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
+        self.obs_rms.load_state_dict(state["obs_rms"])
 
 
 __all__ = [
+    "BONUS_NORM_MOMENTUM",
     "MIN_IMAGE_SIZE",
     "OBS_CLIP",
     "RND",
     "RND_OPTIMIZER",
     "RNDNetworks",
-    "RunningMeanStd",
     "nature_cnn",
 ]

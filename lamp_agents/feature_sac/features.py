@@ -20,6 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from lamp_agents.sb3.terminal import map_terminal_observations
 from lamp_rewards import RewardModel
 
 FEATURES_KEY = "features"
@@ -67,14 +68,12 @@ class FrozenFeatureVecEnv(VecEnvWrapper):
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        done = np.flatnonzero(dones)
-        if len(done):
-            terminal = [infos[i]["terminal_observation"] for i in done]
-            batch = {k: np.stack([t[k] for t in terminal]) for k in terminal[0]}
-            encoded = self.encode(batch)
-            for j, i in enumerate(done):
-                infos[i]["terminal_observation"] = {k: v[j] for k, v in encoded.items()}
+        map_terminal_observations(dones, infos, self._encode_terminals)
         return self.encode(obs), rewards, dones, infos
+
+    def _encode_terminals(self, _: np.ndarray, terminals: list[dict]) -> list[dict]:
+        encoded = self.encode({k: np.stack([t[k] for t in terminals]) for k in terminals[0]})
+        return [{k: v[j] for k, v in encoded.items()} for j in range(len(terminals))]
 
 
 __all__ = ["FEATURES_KEY", "IMAGE_KEYS", "FrozenFeatureVecEnv"]

@@ -19,13 +19,13 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
-from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from lamp_agents.explore.plan2explore import Plan2Explore
 from lamp_agents.feature_sac.features import FEATURES_KEY
-from lamp_agents.sb3.rnd import REWARD_MODES, next_observations
+from lamp_agents.sb3.terminal import next_observations
+from lamp_rewards import RunningMeanStd, check_reward_mode
 
 
 class FeatureDisagreementVecEnv(VecEnvWrapper):
@@ -44,8 +44,7 @@ class FeatureDisagreementVecEnv(VecEnvWrapper):
         seed: int = 0,
     ) -> None:
         super().__init__(venv)
-        if reward_mode not in REWARD_MODES:
-            raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {reward_mode!r}")
+        check_reward_mode(reward_mode)
         if members < 2:
             raise ValueError(f"disagreement needs at least 2 ensemble members, got {members}")
         self.feat_dim = int(venv.observation_space[FEATURES_KEY].shape[0])
@@ -63,7 +62,7 @@ class FeatureDisagreementVecEnv(VecEnvWrapper):
         self.inputs = np.zeros((buffer_size, inputs), np.float32)
         self.targets = np.zeros((buffer_size, self.feat_dim), np.float32)
         self.stored = self.cursor = self.steps = 0
-        self.novelty_rms = RunningMeanStd(shape=())
+        self.novelty_rms = RunningMeanStd(prior_count=1e-4)  # as SB3's
         self._obs: dict[str, np.ndarray] | None = None
         self._actions: np.ndarray | None = None
 
@@ -113,7 +112,7 @@ class FeatureDisagreementVecEnv(VecEnvWrapper):
         if self.update_every > 0 and self.steps % self.update_every == 0:
             self.update()
         self.novelty_rms.update(raw.astype(np.float64))
-        term = self.scale * raw / (np.sqrt(self.novelty_rms.var) + 1e-8)
+        term = self.scale * raw / (self.novelty_rms.std + 1e-8)
         rewards = term if self.reward_mode == "replace" else rewards + term
         for info, value in zip(infos, raw, strict=True):
             info["novelty"] = float(value)

@@ -36,7 +36,7 @@ from lamp_agents.sb3.evaluation import (
     evaluate,
     progress_bar,
 )
-from lamp_agents.sb3.finetune import condition_on_instruction, linear_probe_critic
+from lamp_agents.sb3.finetune import linear_probe_critic, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_rewards import RewardModel, load_reward_model
@@ -73,13 +73,14 @@ def make_task_venv(
 ) -> VecEnv:
     """``env_id`` (shaped reward) conditioned on one instruction (default: the task's first),
     images turned into features."""
-    venv = make_vec_env(
+    venv = make_instructed_venv(
         env_id,
+        models.language,
+        instruction,
         n_envs=config.n_envs if n_envs is None else n_envs,
         seed=seed,
-        env_kwargs={"reward_type": "shaped", "max_episode_steps": config.max_episode_steps},
+        env_kwargs={"max_episode_steps": config.max_episode_steps},
     )
-    venv = condition_on_instruction(venv, model=models.language, instruction=instruction)
     return FrozenFeatureVecEnv(venv, models.encoder)
 
 

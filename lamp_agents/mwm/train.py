@@ -40,10 +40,10 @@ from lamp_agents.mwm.checkpoint import (
     save_checkpoint,
 )
 from lamp_agents.mwm.config import MWMConfig, config_to_dict
-from lamp_agents.mwm.envs import InstructionWrapper, make_env
+from lamp_agents.mwm.envs import make_env
 from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler
 from lamp_agents.video import save_gif
-from lamp_rewards.models import RewardModel, load_reward_model
+from lamp_rewards import InstructionWrapper, RewardModel, load_reward_model
 
 CHECKPOINT = "checkpoint.pt"
 EPISODE_SEED_STRIDE = 100_000

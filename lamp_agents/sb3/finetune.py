@@ -2,8 +2,9 @@
 
 A policy pretrained on :func:`~lamp_agents.sb3.mix.make_pretrain_venv` is language-conditioned:
 its observations carry ``lang_embedding``. Downstream, the instruction is fixed (the task's own,
-``task.instructions[0]`` by default), so :func:`condition_on_instruction` appends that one
-instruction's embedding to every observation, and the reward is the task's shaped reward.
+``task.instructions[0]`` by default): :func:`make_instructed_venv` conditions every sub-env on that
+one instruction with :class:`lamp_rewards.InstructionWrapper`, and the reward is the task's
+shaped reward.
 
 ``probe_critic=True`` is the paper's critic linear probe (:func:`linear_probe_critic`): the value
 MLP body (``policy.mlp_extractor.value_net``, and the value features extractor
@@ -19,64 +20,41 @@ from __future__ import annotations
 from os import PathLike
 from typing import Any
 
-import numpy as np
 from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_zip_file
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch import nn
 
 import lamp_envs
-from lamp_agents.sb3.language import LanguageObservationMixin
-from lamp_rewards.models import load_reward_model
-from lamp_rewards.models.base import RewardModel
-from lamp_rewards.wrappers import LANG_KEY, instruction_embedding
+from lamp_rewards import LANG_KEY, InstructionWrapper, RewardModel, load_reward_model
 
 
-def task_instructions(venv: VecEnv) -> tuple[str, ...]:
-    """The downstream task's instruction variants of a VecEnv of a lamp env id (via the sub-env's
-    spec, which pickles, so this works with ``SubprocVecEnv`` too)."""
-    (spec,) = venv.get_attr("spec", indices=[0])
-    return lamp_envs.instructions(None if spec is None else spec.id)
-
-
-class InstructionConditionedVecEnv(LanguageObservationMixin, VecEnvWrapper):
-    """Appends ONE fixed instruction's text embedding as ``lang_embedding`` to observations."""
-
-    def __init__(self, venv: VecEnv, model: RewardModel, instruction: str) -> None:
-        self.instruction = instruction
-        self.embedding = instruction_embedding(model, instruction)
-        space = self._lang_observation_space(venv.observation_space, model)
-        super().__init__(venv, observation_space=space)
-
-    def _batch(self, obs: VecEnvObs) -> dict[str, Any]:
-        return self._with_embedding(obs, np.tile(self.embedding, (self.num_envs, 1)))
-
-    def reset(self) -> VecEnvObs:
-        return self._batch(self.venv.reset())
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        for i in np.flatnonzero(dones):
-            terminal = infos[i]["terminal_observation"]
-            infos[i]["terminal_observation"] = self._with_embedding(terminal, self.embedding.copy())
-        for info in infos:
-            info["instruction"] = self.instruction
-        return self._batch(obs), rewards, dones, infos
-
-
-def condition_on_instruction(
-    venv: VecEnv, model: RewardModel | None = None, instruction: str | None = None
-) -> InstructionConditionedVecEnv:
-    """``venv`` with a fixed instruction's ``lang_embedding`` (default: the lamp task's first
-    instruction) from ``model`` (default: the built-in model, as at pretraining)."""
-    model = load_reward_model() if model is None else model
-    instruction = task_instructions(venv)[0] if instruction is None else instruction
-    return InstructionConditionedVecEnv(venv, model, instruction)
+def make_instructed_venv(
+    env_id: str,
+    model: RewardModel,
+    instruction: str | None = None,
+    n_envs: int = 1,
+    seed: int = 0,
+    env_kwargs: dict[str, Any] | None = None,
+    vec_env_cls: type[VecEnv] = DummyVecEnv,
+) -> VecEnv:
+    """``env_id`` with its shaped reward (unless ``env_kwargs`` says otherwise), every sub-env
+    conditioned on one instruction (default: the task's first) by
+    :class:`lamp_rewards.InstructionWrapper`, embedded by ``model``."""
+    instruction = lamp_envs.instructions(env_id)[0] if instruction is None else instruction
+    return make_vec_env(
+        env_id,
+        n_envs=n_envs,
+        seed=seed,
+        vec_env_cls=vec_env_cls,
+        env_kwargs={"reward_type": "shaped", **(env_kwargs or {})},
+        wrapper_class=InstructionWrapper,
+        wrapper_kwargs={"model": model, "instruction": instruction},
+    )
 
 
 # --- loading and checking a checkpoint --------------------------------------------------------
@@ -113,7 +91,7 @@ def check_spaces(path: str | PathLike, venv: VecEnv) -> None:
         lang_missing = LANG_KEY in _describe(expected_obs) and LANG_KEY not in _describe(
             wrapped.observation_space
         )
-        hint = " (a language-conditioned checkpoint needs condition_on_instruction)"
+        hint = " (a language-conditioned checkpoint needs an instruction: make_instructed_venv)"
         hint = hint if lang_missing else ""
         raise ValueError(
             f"checkpoint {str(path)!r} does not fit this env{hint}: " + "; ".join(problems)
@@ -178,17 +156,23 @@ def finetune(
     """Load a pretrained PPO and train it on ``env_id``'s shaped reward.
 
     The env's ``image_size`` defaults to the checkpoint's, and a language-conditioned checkpoint
-    gets :func:`condition_on_instruction` (``instruction``, default the task's first).
+    gets :func:`make_instructed_venv`'s instruction (``instruction``, default the task's first,
+    embedded by ``model``, default the built-in one).
     """
     expected_obs, _ = checkpoint_spaces(pretrained_path)
     env_kwargs = {"reward_type": "shaped", **(env_kwargs or {})}
     if isinstance(expected_obs, spaces.Dict) and "image_front" in expected_obs.spaces:
         env_kwargs.setdefault("image_size", max(expected_obs["image_front"].shape))
-    venv: VecEnv = make_vec_env(
-        env_id, n_envs=n_envs, seed=seed, vec_env_cls=vec_env_cls, env_kwargs=env_kwargs
-    )
+    venv: VecEnv
     if isinstance(expected_obs, spaces.Dict) and LANG_KEY in expected_obs.spaces:
-        venv = condition_on_instruction(venv, model=model, instruction=instruction)
+        model = load_reward_model() if model is None else model
+        venv = make_instructed_venv(
+            env_id, model, instruction, n_envs, seed, env_kwargs, vec_env_cls=vec_env_cls
+        )
+    else:
+        venv = make_vec_env(
+            env_id, n_envs=n_envs, seed=seed, vec_env_cls=vec_env_cls, env_kwargs=env_kwargs
+        )
     agent = load_for_finetuning(
         pretrained_path, venv, probe_critic, device=device, **ppo_kwargs
     )
@@ -198,12 +182,10 @@ def finetune(
 
 
 __all__ = [
-    "InstructionConditionedVecEnv",
     "check_spaces",
     "checkpoint_spaces",
-    "condition_on_instruction",
     "finetune",
     "linear_probe_critic",
     "load_for_finetuning",
-    "task_instructions",
+    "make_instructed_venv",
 ]

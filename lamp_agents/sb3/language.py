@@ -29,13 +29,14 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from lamp_rewards.models.base import RewardModel
-from lamp_rewards.wrappers import (
+from lamp_agents.sb3.terminal import TERMINAL_KEY, map_terminal_observations
+from lamp_rewards import (
     LANG_KEY,
     EpisodeScorer,
     FrameSource,
     LanguageReward,
     Prompts,
+    RewardModel,
     check_frame,
     with_lang_space,
 )
@@ -48,27 +49,7 @@ def base_vec_env(venv: VecEnv) -> VecEnv:
     return venv
 
 
-class LanguageObservationMixin:
-    """Adds a per-sub-env ``lang_embedding`` to observations (and to terminal observations, so
-    off-policy replay buffers store consistent next observations).
-
-    A Dict observation gains the key; any other becomes ``{"observation": ..., LANG_KEY: ...}``.
-    """
-
-    _dict_obs: bool
-
-    def _lang_observation_space(self, space: spaces.Space, model: RewardModel) -> spaces.Dict:
-        self._dict_obs = isinstance(space, spaces.Dict)
-        return with_lang_space(space, model)
-
-    def _with_embedding(self, obs: Any, embedding: np.ndarray) -> dict[str, Any]:
-        """One observation (or a batch, with ``embedding`` ``[n, D]``) with its embedding."""
-        if self._dict_obs:
-            return {**obs, LANG_KEY: embedding}
-        return {"observation": obs, LANG_KEY: embedding}
-
-
-class LanguageRewardVecWrapper(LanguageObservationMixin, VecEnvWrapper):
+class LanguageRewardVecWrapper(VecEnvWrapper):
     """Rewards an SB3 VecEnv's frames with a frozen VLM's score for a sampled instruction.
 
     Args:
@@ -116,8 +97,8 @@ class LanguageRewardVecWrapper(LanguageObservationMixin, VecEnvWrapper):
         space = venv.observation_space
         key = image_key if isinstance(space, spaces.Dict) else None
         self._source = FrameSource.of(space, key, render_mode=None, allow_render=False)
-        observation_space = self._lang_observation_space(space, self._core.model)
-        super().__init__(venv, observation_space=observation_space)
+        self._dict_obs = isinstance(space, spaces.Dict)
+        super().__init__(venv, observation_space=with_lang_space(space, self._core.model))
         streams = np.random.SeedSequence(seed).spawn(self.num_envs)
         self._rngs = [np.random.default_rng(stream) for stream in streams]
         self._episodes: list[EpisodeScorer | None] = [None] * self.num_envs
@@ -157,11 +138,8 @@ class LanguageRewardVecWrapper(LanguageObservationMixin, VecEnvWrapper):
             )
             rewards[i] = reward
             infos[i].update(instruction=episode.instruction, vlm_reward=vlm, **final)
-            if dones[i]:  # the old episode's embedding goes with its terminal observation
-                terminal = infos[i]["terminal_observation"]
-                infos[i]["terminal_observation"] = self._with_embedding(
-                    terminal, episode.embedding.copy()
-                )
+        # The ended episodes' embeddings go with their terminal observations.
+        map_terminal_observations(dones, infos, self._embed_terminals)
         for k, i in enumerate(ended, start=self.num_envs):
             self._start(i, frames[k], features[k])
         return self._observation(obs), rewards, dones, infos
@@ -184,13 +162,26 @@ class LanguageRewardVecWrapper(LanguageObservationMixin, VecEnvWrapper):
     def _last_frame(self, obs: Any, info: dict[str, Any], done: bool, index: int) -> np.ndarray:
         if not done:
             return self._frame(obs, index)
-        terminal = info["terminal_observation"]
+        terminal = info[TERMINAL_KEY]
         if self._source.kind == "key":
             terminal = terminal[self._source.key]
-        return check_frame(terminal, "terminal_observation")
+        return check_frame(terminal, TERMINAL_KEY)
+
+    def _with_embedding(self, obs: Any, embedding: np.ndarray) -> dict[str, Any]:
+        """One observation (or a batch, with ``embedding`` ``[n, D]``) with its embedding: a
+        Dict observation gains the key, any other becomes ``{"observation": ..., LANG_KEY}``."""
+        if self._dict_obs:
+            return {**obs, LANG_KEY: embedding}
+        return {"observation": obs, LANG_KEY: embedding}
+
+    def _embed_terminals(self, indices: np.ndarray, terminals: list[Any]) -> list[dict]:
+        return [
+            self._with_embedding(terminal, self._episodes[i].embedding.copy())
+            for i, terminal in zip(indices, terminals, strict=True)
+        ]
 
     def _observation(self, obs: Any) -> dict[str, Any]:
         return self._with_embedding(obs, np.stack([e.embedding for e in self._episodes]))
 
 
-__all__ = ["LanguageObservationMixin", "LanguageRewardVecWrapper", "base_vec_env"]
+__all__ = ["LanguageRewardVecWrapper", "base_vec_env"]

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 import lamp_envs
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
-from lamp_rewards.models.base import RewardModel
+from lamp_rewards import RewardModel
 
 
 def make_pretrain_venv(

@@ -19,7 +19,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
 from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCallback
-from lamp_agents.sb3.finetune import condition_on_instruction, finetune
+from lamp_agents.sb3.finetune import finetune, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
 from lamp_rewards import RewardModel
@@ -83,9 +83,7 @@ def _learn(
 
 
 def _task_venv(env_id: str, config: PPOConfig, model: RewardModel, seed: int) -> VecEnv:
-    kwargs = {"reward_type": "shaped", **config.env_kwargs()}
-    venv = make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs=kwargs)
-    return condition_on_instruction(venv, model=model)
+    return make_instructed_venv(env_id, model, seed=seed, env_kwargs=config.env_kwargs())
 
 
 def pretrain(

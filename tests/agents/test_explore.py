@@ -7,7 +7,6 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import lamp_envs  # noqa: F401
 from lamp_agents.explore import RND, Disagreement, EnsembleLinear, Plan2Explore
-from lamp_agents.explore.rnd import RunningMeanStd
 from lamp_agents.nets import OptimizerConfig
 from lamp_agents.sb3 import RNDRewardWrapper
 
@@ -137,31 +136,25 @@ def rnd(seed=0, **kwargs):
     return RND(IMAGE, optimizer=FAST, **kwargs)
 
 
-def test_running_mean_std_matches_the_whole_stream():
-    rms, data = RunningMeanStd((2,)), torch.randn(3, 50, 2, dtype=torch.float64) * 3 + 1
-    for batch in data:
-        rms.update(batch)
-    flat = data.reshape(-1, 2)
-    assert torch.allclose(rms.mean, flat.mean(0), atol=1e-5)
-    assert torch.allclose(rms.var, flat.var(0, correction=0), atol=1e-4)
-
-
 def test_rnd_bonus_shrinks_on_the_images_it_learns():
     model = rnd()
     seen, fresh = images(8, seed=0), images(8, seed=1)
     for _ in range(40):
         metrics = model.update(seen)
-    assert {"rnd_loss", "rnd_grad_norm", "rnd_bonus_std"} <= set(metrics)
+    assert {"rnd_loss", "rnd_grad_norm", "rnd_bonus_scale"} <= set(metrics)
     assert model.bonus(seen).mean() < 0.5 * model.bonus(fresh).mean()  # about 0.13 here
 
 
 def test_rnd_shapes_and_bonus_normalisation():
     model = rnd()
-    model.update(images(6, seed=2))
+    metrics = model.update(images(6, seed=2))
+    # The reference's normaliser: a running mean of |b| (momentum 0.99, starting at 1); the
+    # loss is the mean bonus of the batch, before the predictor's step.
+    assert metrics["rnd_bonus_scale"] == pytest.approx(0.99 + 0.01 * metrics["rnd_loss"])
     batch = images(6, seed=3).reshape(2, 3, *IMAGE)
     bonus = model.bonus(batch)
     assert bonus.shape == (2, 3) and not bonus.requires_grad
-    want = bonus / (model.bonus_rms.std.float() + 1e-8)
+    want = bonus / (model.bonus_norm.mag + 1e-8)
     assert torch.allclose(model.normalized_bonus(batch), want)
     with pytest.raises(ValueError, match="at least 36x36"):
         RND((32, 32, 3))
@@ -190,6 +183,7 @@ def test_sb3_wrapper_state_dict_round_trip(tmp_path):
     torch.save(venv.state_dict(), tmp_path / "rnd.pt")
     copy.load_state_dict(torch.load(tmp_path / "rnd.pt", weights_only=True))
     assert np.array_equal(copy.bonus(obs), venv.bonus(obs))
-    assert copy.steps == 2 and np.array_equal(copy.intrinsic_return, venv.intrinsic_return)
-    assert copy.return_rms.var == venv.return_rms.var
+    assert copy.steps == 2
+    np.testing.assert_array_equal(copy.rnd.obs_rms.var, venv.rnd.obs_rms.var)
+    assert copy.rnd.bonus_norm.mag == venv.rnd.bonus_norm.mag != 1.0
 

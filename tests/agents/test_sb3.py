@@ -16,13 +16,12 @@ from lamp_agents.sb3 import (
     LanguageRewardVecWrapper,
     RNDRewardWrapper,
     check_spaces,
-    condition_on_instruction,
     finetune,
     load_for_finetuning,
+    make_instructed_venv,
     make_pretrain_venv,
 )
-from lamp_rewards import load_reward_model
-from lamp_rewards.wrappers import LANG_KEY
+from lamp_rewards import LANG_KEY, load_reward_model
 
 SIZE = 36  # the smallest size both SB3's NatureCNN and RND's convnets take
 TINY_PPO = {"n_steps": 16, "batch_size": 16, "n_epochs": 1}
@@ -169,10 +168,12 @@ def test_sac_on_a_wrapped_env(model):
 
 def test_finetune_starts_from_the_pretrained_policy(pretrained, model):
     path, agent = pretrained
-    venv = condition_on_instruction(reach_venv(n_envs=1), model=model)
-    assert venv.instruction == lamp_envs.TASKS["reach_target"].instructions[0]
-    loaded = load_for_finetuning(path, venv)
+    venv = make_instructed_venv("LampReachTarget-v0", model, env_kwargs={"image_size": SIZE})
     obs = venv.reset()
+    (instruction,) = venv.get_attr("instruction")
+    assert instruction == lamp_envs.TASKS["reach_target"].instructions[0]
+    np.testing.assert_array_equal(obs[LANG_KEY][0], model.encode_text([instruction])[0].numpy())
+    loaded = load_for_finetuning(path, venv)
     want, _ = agent.predict(obs, deterministic=True)
     got, _ = loaded.predict(obs, deterministic=True)
     assert np.allclose(got, want)
@@ -201,7 +202,7 @@ def test_linear_probe_critic_keeps_the_critic_body(pretrained, model):
 
 def test_mismatched_checkpoint_is_refused(pretrained):
     path, _ = pretrained
-    with pytest.raises(ValueError, match="condition_on_instruction") as error:
+    with pytest.raises(ValueError, match="make_instructed_venv") as error:
         check_spaces(path, reach_venv(n_envs=1))
     assert "'lang_embedding': checkpoint (384,)" in str(error.value)
     with pytest.raises(ValueError, match="image_front"):

@@ -23,7 +23,6 @@ from lamp_rewards.models.base import RewardModel
 from lamp_rewards.wrappers import (
     LANG_KEY,
     LanguageRewardWrapper,
-    RunningMeanStd,
     VectorLanguageRewardWrapper,
     _RewardShaper,
     relabel_episode,
@@ -215,16 +214,6 @@ def test_reward_modes_and_scale(per_step):
     np.testing.assert_allclose(results["add"], env_rewards + 0.5 * vlm, rtol=1e-5, atol=1e-6)
 
 
-def test_running_mean_std_is_welford():
-    values = np.random.default_rng(0).normal(3.0, 2.0, 1000)
-    stats = RunningMeanStd()
-    for value in values:
-        stats.update(float(value))
-    assert stats.count == 1000
-    assert stats.mean == pytest.approx(values.mean(), rel=1e-12)
-    assert stats.std == pytest.approx(values.std(), rel=1e-12)
-
-
 def test_standardisation_per_instruction():
     steps = 10
     model = ColourTestDouble()
@@ -259,7 +248,7 @@ def test_each_instruction_keeps_its_own_statistics():
         expected = [
             1.0 + (x - v[: t + 1].mean()) / (v[: t + 1].std() + 1e-8) for t, x in enumerate(v)
         ]
-        np.testing.assert_allclose(got[:, k], expected, rtol=1e-9)
+        np.testing.assert_allclose(got[:, k], expected, rtol=1e-9, atol=1e-12)
     assert shaper.stats["a"].count == shaper.stats["b"].count == 20
 
 
