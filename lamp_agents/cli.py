@@ -2,7 +2,8 @@
 
 lamp experiment --preset quick   # the whole comparison in minutes -> lamp_runs/quick
 lamp experiment --preset small --tasks LampReachTarget-v0 LampPickAndLift-v0 --seeds 0 1
-lamp plot --logdir lamp_runs/small
+lamp plot --logdir lamp_runs/small            # an experiment's table and figures, redrawn
+lamp plot runs/reach runs/push --out curves.png  # runs' learning curves, any agent
 lamp train --env LampReachTarget-v0 --steps 40000 --logdir runs/reach  # feature-SAC
 lamp pretrain --steps 30000 --logdir runs/pre --set alpha=0.9
 lamp finetune --checkpoint runs/pre --env LampPushButton-v0 --logdir runs/push
@@ -92,17 +93,21 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     except (ValueError, OSError) as error:  # OSError: a logdir that is a file, or unwritable
         parser.error(str(error))  # exits with status 2 and the message (valid names included)
     print(f"{len(done)} run(s) finished in this call")
-    return _plot(args, parser)
+    return _draw([args.logdir], parser)
 
 
-def _plot(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from lamp_agents.experiment import report
+def _draw(logdirs: list[str], parser: argparse.ArgumentParser, **run_figure: Any) -> int:
+    """An experiment logdir's summary, table and figures, or one figure of run logdirs."""
+    from lamp_agents.plots import is_experiment_logdir, plot_runs, report
 
     try:
-        table, files = report(args.logdir)
-    except ValueError as error:
+        if len(logdirs) == 1 and is_experiment_logdir(logdirs[0]):
+            table, files = report(logdirs[0])
+            print(table)
+        else:
+            files = [plot_runs(logdirs, **run_figure)]
+    except (ValueError, OSError) as error:  # FileNotFoundError: not a run's logdir
         parser.error(str(error))
-    print(table)
     for path in files:
         print(f"wrote {path}")
     return 0
@@ -223,10 +228,26 @@ def build_parser() -> argparse.ArgumentParser:
     exp.set_defaults(handler=lambda args: _experiment(args, exp))
 
     plot = sub.add_parser(
-        "plot", help="redraw an experiment's summary.json, table and figures from its logdir"
+        "plot",
+        help="draw an experiment's summary.json, table and figures, or runs' learning curves",
+        description="One experiment logdir: its summary, table and figures, redrawn. Run "
+        "logdirs (lamp train / pretrain / finetune, any agent): one figure of their "
+        "evaluations' success and return (and MWM's training-episode returns).",
     )
-    plot.add_argument("--logdir", default=default_logdir(DEFAULT_PRESET))
-    plot.set_defaults(handler=lambda args: _plot(args, plot))
+    plot.add_argument(
+        "logdirs", nargs="*", default=[str(default_logdir(DEFAULT_PRESET))],
+        help="an experiment logdir, or run logdirs (default: the quick experiment's)",
+    )  # fmt: skip
+    plot.add_argument("--logdir", help="an experiment logdir (the same as giving it alone)")
+    plot.add_argument("--out", default="curves.png", help="the runs' figure (PNG)")
+    plot.add_argument("--window", type=positive_int, default=5, help="episodes per average")
+    plot.add_argument("--title", help="the runs' figure's title")
+    plot.set_defaults(
+        handler=lambda args: _draw(
+            [args.logdir] if args.logdir else args.logdirs, plot,
+            out=args.out, window=args.window, title=args.title,
+        )
+    )  # fmt: skip
 
     train = sub.add_parser(
         "train",
@@ -271,13 +292,6 @@ def build_parser() -> argparse.ArgumentParser:
     _run_arguments(fin, steps=20_000)
     for name, command in (("train", train), ("pretrain", pre), ("finetune", fin)):
         command.set_defaults(handler=_agent_command(name, command))
-
-    curves = sub.add_parser("curves", help="plot the learning curves of MWM runs")
-    curves.add_argument("logdirs", nargs="+", help="pretrain / finetune logdirs")
-    curves.add_argument("--out", default="curves.png", help="the PNG to write")
-    curves.add_argument("--window", type=int, default=5, help="episodes per moving average")
-    curves.add_argument("--title")
-    curves.set_defaults(handler=_agent_command("curves", curves), agent="mwm")
     return parser
 
 

@@ -1,5 +1,5 @@
 """The package's one running mean and variance, for every stream it standardises: VLM scores per
-instruction, RND's pixels and bonuses, intrinsic returns, ensemble disagreement.
+instruction, RND's pixels, ensemble disagreement.
 
 Batches are folded in with Chan et al.'s parallel combination, so a batch of one is Welford's
 update and any split of a stream gives the statistics of the whole. Float64 throughout.

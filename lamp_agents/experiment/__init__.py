@@ -1,11 +1,11 @@
-"""``lamp experiment``: the paper's comparison of pretraining arms, on any agent.
+"""``lamp experiment``: the paper's comparison of pretraining arms, on any agent (its figures
+and table: :mod:`lamp_agents.plots`).
 
 grid.py      the arms, the experiment presets (step budgets), the (arm, task, seed) grid
 storage.py   the logdir: results.csv, runs_done.csv, config.json, locks
 runners.py   the agents behind one interface (pretrain a job, train a run)
 driver.py    the worker pool, the progress bar, resuming
 stats.py     rliable's IQM, intervals and probabilities of improvement -> summary.json
-plots.py     the figures and the table
 """
 
 from lamp_agents.experiment.driver import run_experiment
@@ -20,7 +20,6 @@ from lamp_agents.experiment.grid import (
     get_preset,
     make_grid,
 )
-from lamp_agents.experiment.plots import report
 from lamp_agents.experiment.runners import RUNNERS
 
 __all__ = [
@@ -34,6 +33,5 @@ __all__ = [
     "default_logdir",
     "get_preset",
     "make_grid",
-    "report",
     "run_experiment",
 ]

@@ -1,4 +1,4 @@
-"""``lamp train|pretrain|finetune --agent mwm`` and ``lamp curves``: the MWM agent's commands.
+"""``lamp train|pretrain|finetune --agent mwm``: the MWM agent's commands.
 
     lamp train --agent mwm --preset small --env LampReachTarget-v0 --steps 30000 --logdir runs/s
     lamp pretrain --agent mwm --preset small --steps 30000 --logdir runs/pretrain
@@ -6,7 +6,7 @@
     lamp finetune --agent mwm --checkpoint runs/pretrain/checkpoint.pt --env LampPickUpCup-v0 \
         --steps 20000 --logdir runs/finetune_cup --tune-instruction 3
 
-    lamp curves runs/pretrain runs/finetune_cup --out curves.png
+    lamp plot runs/pretrain runs/finetune_cup --out curves.png
 
 Re-running a command with the same logdir resumes it.
 """
@@ -98,12 +98,4 @@ def finetune(args: argparse.Namespace) -> int:
     return _print_result(result)
 
 
-def curves(args: argparse.Namespace) -> int:
-    from lamp_agents.mwm.plots import plot_runs
-
-    path = plot_runs(args.logdirs, args.out, window=args.window, title=args.title)
-    print(f"figure: {path}")
-    return 0
-
-
-__all__ = ["curves", "finetune", "pretrain", "train"]
+__all__ = ["finetune", "pretrain", "train"]

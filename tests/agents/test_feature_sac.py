@@ -112,7 +112,7 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     probe = SAC.load(tmp_path / "pre" / "model.zip")
     train.start_finetuning(probe)  # fresh linear heads on the frozen bodies, temperature 1.0
     assert all(not torch.equal(a, b) for a, b in zip(heads, critic_heads(probe), strict=True))
-    assert float(probe.log_ent_coef) == 0.0
+    assert probe.log_ent_coef.item() == 0.0
     for q, target in zip(probe.critic.q_networks, probe.critic_target.q_networks, strict=True):
         torch.testing.assert_close(q[-1].weight, target[-1].weight)
     tuned = train.finetune(
@@ -181,6 +181,12 @@ def test_a_tiny_pretrain_then_finetune_runs_through_the_cli(tmp_path, capsys):
     assert saved["pretrained"] == str(pre) and saved["config"]["alpha"] == 0.5
     assert saved["instruction"] in lamp_envs.instructions("LampReachTarget-v0")[:2]
     assert "last evaluation" in capsys.readouterr().out
+    figure = tmp_path / "curves.png"
+    assert main(["plot", str(pre), str(fin), "--out", str(figure)]) == 0
+    assert figure.stat().st_size > 10_000
+    with pytest.raises(SystemExit):
+        main(["plot", str(tmp_path), "--out", str(figure)])
+    assert "holds no run's curves" in capsys.readouterr().err
 
 
 def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):

@@ -18,7 +18,7 @@ from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import load_into, read_checkpoint, save_checkpoint
 from lamp_agents.mwm.config import get_config
 from lamp_agents.mwm.envs import lamp_spaces
-from lamp_agents.mwm.plots import moving_average
+from lamp_agents.plots import moving_average
 from lamp_agents.replay import Replay
 
 TINY = get_config("tiny")
@@ -288,7 +288,7 @@ def test_pretrain_then_finetune_through_the_cli(tmp_path, capsys):
     assert "explorer" not in state["parts"]
     assert "36 env steps" in capsys.readouterr().out
     figure = tmp_path / "curves.png"
-    assert main(["curves", str(pre), str(fin), "--out", str(figure)]) == 0
+    assert main(["plot", str(pre), str(fin), "--out", str(figure)]) == 0
     assert figure.stat().st_size > 10_000
 
 

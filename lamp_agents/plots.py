@@ -1,4 +1,7 @@
-"""The experiment's figures and tables, from its logdir.
+"""Every figure the package draws (``lamp plot``): an experiment's, from its logdir, and single
+runs' learning curves.
+
+An experiment's logdir gets:
 
 finetune_curves.png    success rate and return against finetuning steps, per task and arm
                        (mean ± std over seeds; the paper's Figure 5)
@@ -7,11 +10,15 @@ pretrain_curves.png    the pretraining evaluations' reach-and-grasp return per a
 sample_efficiency.png  IQM success rate over all runs of an arm against steps, 95% CIs
 performance_profile.png  fraction of runs whose success AUC exceeds tau, 95% CIs
 final_success.md       the summary's tables (see :mod:`lamp_agents.experiment.stats`)
+
+Run logdirs (``lamp train|pretrain|finetune``, any agent) get one figure for all of them
+(:func:`plot_runs`).
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +34,7 @@ from lamp_agents.experiment.stats import (
     score_matrices,
     summary_table,
 )
-from lamp_agents.experiment.storage import read_rows
+from lamp_agents.experiment.storage import DONE_FILE, RESULTS_FILE, read_rows
 
 TABLE_FILE = "final_success.md"
 
@@ -165,6 +172,11 @@ def plot_statistics(logdir: Path, curves: Curves, reps: int = BOOTSTRAP_REPS) ->
     return paths
 
 
+def is_experiment_logdir(path: str | Path) -> bool:
+    """Whether ``path`` is a ``lamp experiment`` logdir (its results table or grid config)."""
+    return (Path(path) / RESULTS_FILE).is_file() or (Path(path) / DONE_FILE).is_file()
+
+
 def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Path]]:
     """Summary, table and every figure of a logdir; returns the table and the files written."""
     from lamp_agents.experiment.stats import SUMMARY_FILE, summarize
@@ -180,4 +192,81 @@ def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Pa
     return table, files + ([pretrain] if pretrain else [])
 
 
-__all__ = ["plot_finetune_curves", "plot_pretrain_curves", "plot_statistics", "report"]
+# --- single runs' curves (``lamp plot RUN_DIR ...``) --------------------------------------------
+
+
+def read_run_curves(logdir: str | Path) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """(training episodes, greedy evaluations) of one run, column-wise: an SB3 run's
+    ``curve.csv`` (evaluations only) or an MWM run's ``metrics.csv`` (both)."""
+    logdir = Path(logdir)
+    if (logdir / "metrics.csv").is_file():
+        rows = read_rows(logdir / "metrics.csv")
+        return _columns(r for r in rows if r["kind"] == "episode"), _columns(
+            r for r in rows if r["kind"] == "eval"
+        )
+    if (logdir / "curve.csv").is_file():
+        return {}, _columns(read_rows(logdir / "curve.csv"))
+    raise FileNotFoundError(f"{logdir} holds no run's curves (no curve.csv or metrics.csv)")
+
+
+def _columns(rows: Iterable[dict[str, str]]) -> dict[str, np.ndarray]:
+    rows = list(rows)
+    keys = sorted({k for row in rows for k, v in row.items() if v not in ("", None)} - {"kind"})
+    return {k: np.array([float(r[k]) if r.get(k) else np.nan for r in rows]) for k in keys}
+
+
+def moving_average(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last ``window`` values at each point (fewer at the start)."""
+    sums = np.cumsum(np.insert(values, 0, 0.0))
+    counts = np.minimum(np.arange(1, len(values) + 1), window)
+    return (sums[1:] - sums[np.arange(1, len(values) + 1) - counts]) / counts
+
+
+def plot_runs(
+    logdirs: Sequence[str | Path], out: str | Path, window: int = 5, title: str | None = None
+) -> Path:
+    """One line per run (labelled ``parent/name``): its training episodes' return (a moving
+    average over ``window`` episodes, the raw points faint behind it; MWM runs log them), and
+    its greedy evaluations' success rate and return. Returns the PNG's path."""
+    plt = _pyplot()
+    runs = {f"{Path(d).resolve().parent.name}/{Path(d).name}": d for d in logdirs}
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for label, logdir in runs.items():
+        episodes, evals = read_run_curves(logdir)
+        if "return" in episodes:
+            smooth = moving_average(episodes["return"], window)
+            (line,) = axes[0].plot(episodes["step"], smooth, label=label)
+            axes[0].plot(episodes["step"], episodes["return"], color=line.get_color(), alpha=0.2)
+        for ax, key in zip(axes[1:], ("success_rate", "return"), strict=True):
+            if key in evals:
+                ax.plot(evals["step"], evals[key], marker="o", label=label)
+    names = (f"training episode return (mean of {window})", "evaluation success rate",
+             "evaluation return")  # fmt: skip
+    for ax, name in zip(axes, names, strict=True):
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    axes[1].set_ylim(-0.05, 1.05)
+    labelled = [ax for ax in axes if ax.get_legend_handles_labels()[0]]
+    if labelled:  # one legend, on the first panel with lines (a run may have no evaluations)
+        labelled[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+__all__ = [
+    "is_experiment_logdir",
+    "moving_average",
+    "plot_finetune_curves",
+    "plot_pretrain_curves",
+    "plot_runs",
+    "plot_statistics",
+    "read_run_curves",
+    "report",
+]
