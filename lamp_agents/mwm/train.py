@@ -244,11 +244,27 @@ def _check_resume(
         )
 
 
+def _update_points(config: MWMConfig, env_steps: int) -> int:
+    """How many update rounds a run has made by ``env_steps``: one at every multiple of
+    ``train_every`` from ``prefill`` on (see :func:`train`)."""
+    if env_steps < config.prefill:
+        return 0
+    return env_steps // config.train_every - (config.prefill - 1) // config.train_every
+
+
 def _restore(agent: MWMAgent, replay: Replay, state: dict[str, Any] | None) -> None:
-    """Continue a saved run: every part, the optimizers and the replay's sampler."""
-    if state is not None:
-        load_into(agent, state)
-        replay.load_state_dict(state["replay"])
+    """Continue a saved run: every part, the optimizers and the replay's sampler; then make the
+    updates owed to episodes that landed after the checkpoint (a kill between an episode's file
+    and the next checkpoint), so a resumed run ends with as many updates as an uninterrupted
+    one."""
+    if state is None:
+        return
+    load_into(agent, state)
+    replay.load_state_dict(state["replay"])
+    owed = _update_points(agent.config, replay.num_steps)
+    owed -= _update_points(agent.config, int(state["env_steps"]))
+    for _ in range(max(owed, 0)):
+        _update(agent, replay)
 
 
 def _resume_and_train(

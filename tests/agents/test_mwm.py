@@ -344,6 +344,20 @@ def test_a_killed_pretraining_resumes_to_the_same_step_count(tmp_path):
     assert read_checkpoint(logdir / "checkpoint.pt")["env_steps"] == steps
 
 
+def test_a_resume_makes_the_updates_of_episodes_that_landed_after_the_checkpoint(tmp_path):
+    killed, whole = tmp_path / "killed", tmp_path / "whole"
+    assert main(_cli("pretrain", "--steps", str(4 * EPISODE), "--logdir", str(killed))) == 0
+    early = (killed / "checkpoint.pt").read_bytes()
+    assert main(_cli("pretrain", "--steps", str(6 * EPISODE), "--logdir", str(killed))) == 0
+    # A kill after episodes 4 and 5 landed, before their checkpoint: the replay is ahead of it.
+    (killed / "checkpoint.pt").write_bytes(early)
+    assert main(_cli("pretrain", "--steps", str(8 * EPISODE), "--logdir", str(killed))) == 0
+    assert main(_cli("pretrain", "--steps", str(8 * EPISODE), "--logdir", str(whole))) == 0
+    resumed, uninterrupted = (read_checkpoint(d / "checkpoint.pt") for d in (killed, whole))
+    assert resumed["env_steps"] == uninterrupted["env_steps"] == 8 * EPISODE
+    assert resumed["train_steps"] == uninterrupted["train_steps"] > 0
+
+
 class _RunsCode:
     """Unpickling this calls ``Path.touch`` on a marker: what a hostile checkpoint would do."""
 
