@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from lamp_agents.files import replacing
 from lamp_rewards import LANG_KEY, RewardModel, relabel_episode
 
 Episode = dict[str, Any]
@@ -319,12 +320,10 @@ class Replay:
     def _save(self, episode: Episode) -> None:
         """Write to a temporary name, then rename: a file with an episode's name is whole."""
         path = self.directory / f"{self._next_index:09d}-{episode_length(episode)}.npz"
-        temp = path.with_name(path.name + ".tmp")
-        with open(temp, "wb") as file:
+        with replacing(path) as temp, open(temp, "wb") as file:
             np.savez(file, **episode)
             file.flush()
             os.fsync(file.fileno())
-        os.replace(temp, path)
         self._next_index += 1
 
     def _load(self) -> None:

@@ -27,6 +27,8 @@ import numpy as np
 import pybullet
 import trimesh
 
+from lamp_envs.cache import cache_dir, cached_obj
+
 OBJECT_CLASSES: tuple[str, ...] = (
     "bag", "bowl", "cap", "earphone", "faucet", "jar",
     "knife", "laptop", "mug", "pot", "telephone",
@@ -488,12 +490,6 @@ def make_procedural_instance(class_name: str, index: int, seed: int = 0) -> Obje
 # ShapeNet models: normalised, simplified, convex-decomposed once and cached on disk.
 # --------------------------------------------------------------------------------------------
 
-def _cache_dir() -> Path:
-    """Where ShapeNet decompositions live; LAMP_ENVS_CACHE_DIR overrides ~/.cache/lamp_envs."""
-    root = os.environ.get("LAMP_ENVS_CACHE_DIR") or Path.home() / ".cache" / "lamp_envs"
-    return Path(root)
-
-
 def _layout_error(root: Path, problem: str) -> ValueError:
     return ValueError(f"ShapeNet folder {str(root)!r}: {problem}; expected the layout "
                       f"{SHAPENET_LAYOUT} (ShapeNetCore v2)")
@@ -620,7 +616,7 @@ def _unpack(data: np.lib.npyio.NpzFile) -> list[trimesh.Trimesh]:
 def _processed_shapenet(path: Path, root: Path) -> tuple[trimesh.Trimesh, list[trimesh.Trimesh]]:
     """(visual, convex parts) of one model, computed once per file content and cached."""
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    cache = _cache_dir() / "shapenet" / f"{digest}_{_CACHE_VERSION}.npz"
+    cache = cache_dir() / "shapenet" / f"{digest}_{_CACHE_VERSION}.npz"
     if cache.exists():
         try:
             with np.load(cache) as data:
@@ -738,14 +734,14 @@ def _write_parts_obj(parts: Sequence[trimesh.Trimesh]) -> Path:
         lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in part.vertices]
         lines += [f"f {a} {b} {c}" for a, b, c in part.faces + offset]
         offset += len(part.vertices)
-    return _cached_obj("collision", "\n".join(lines) + "\n")
+    return cached_obj("collision", "\n".join(lines) + "\n")
 
 
 def _write_visual_obj(mesh: trimesh.Trimesh) -> Path:
     """The visual mesh as an OBJ with one normal per face (crisp low-poly shading).
 
-    A file, not vertex lists: pybullet's ``createVisualShape(vertices=...)`` never releases
-    the Python lists it is given, which leaked about 0.7 MiB per ``LampPretrain-v0`` env.
+    A file, not vertex lists (see :mod:`lamp_envs.cache`): the lists leaked about 0.7 MiB per
+    ``LampPretrain-v0`` env.
     """
     flat = mesh.copy()
     flat.unmerge_vertices()
@@ -754,19 +750,7 @@ def _write_visual_obj(mesh: trimesh.Trimesh) -> Path:
     lines += [
         f"f {a}//{n} {b}//{n} {c}//{n}" for n, (a, b, c) in enumerate(flat.faces + 1, start=1)
     ]
-    return _cached_obj("visual", "\n".join(lines) + "\n")
-
-
-def _cached_obj(kind: str, text: str) -> Path:
-    """``text`` in the cache as ``KIND/<content hash>.obj``, written atomically once, so every
-    process and reset reuses the same file."""
-    path = _cache_dir() / kind / f"{hashlib.sha1(text.encode()).hexdigest()}.obj"
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".obj", delete=False) as f:
-            f.write(text)
-        os.replace(f.name, path)
-    return path
+    return cached_obj("visual", "\n".join(lines) + "\n")
 
 
 def _inertia(instance: ObjectInstance) -> tuple[list[float], list[float]]:

@@ -11,9 +11,12 @@ from __future__ import annotations
 import functools
 import inspect
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet
+
+from lamp_envs.cache import cached_obj
 
 Vec3 = tuple[float, float, float]
 
@@ -50,6 +53,18 @@ def box_mesh(
             normals.append(list(normal))
         indices += [start, start + 1, start + 2, start, start + 2, start + 3]
     return {"vertices": vertices, "indices": indices, "uvs": uvs, "normals": normals}
+
+
+def box_mesh_file(half_extents: tuple[float, float, float], texture_size: float = 0.5) -> Path:
+    """:func:`box_mesh` as a cached OBJ file (``createVisualShape(GEOM_MESH, fileName=...)``):
+    vertex lists handed to pybullet are never freed (see :mod:`lamp_envs.cache`)."""
+    mesh = box_mesh(half_extents, texture_size)
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mesh["vertices"]]
+    lines += [f"vt {u:.6f} {v:.6f}" for u, v in mesh["uvs"]]
+    lines += [f"vn {x:.1f} {y:.1f} {z:.1f}" for x, y, z in mesh["normals"]]
+    corners = np.asarray(mesh["indices"]).reshape(-1, 3) + 1
+    lines += [" ".join(["f"] + [f"{i}/{i}/{i}" for i in face]) for face in corners]
+    return cached_obj("box", "\n".join(lines) + "\n")
 
 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
@@ -138,7 +153,7 @@ class Simulator:
         if shape == pybullet.GEOM_BOX:
             # A mesh with UVs in metres: image textures tile instead of stretching per face.
             visual_shape = pybullet.GEOM_MESH
-            visual_geometry = box_mesh(visual_geometry["halfExtents"])
+            visual_geometry = {"fileName": str(box_mesh_file(visual_geometry["halfExtents"]))}
         visual = self.bullet.createVisualShape(visual_shape, rgbaColor=rgba, **visual_geometry)
         collision = self.bullet.createCollisionShape(shape, **geometry) if collide else -1
         body = self.bullet.createMultiBody(

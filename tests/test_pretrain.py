@@ -160,6 +160,8 @@ def test_making_and_closing_envs_leaves_no_python_objects_behind():
     gc.collect()
     grown = tracemalloc.take_snapshot().compare_to(before, "filename")
     tracemalloc.stop()
-    # The objects' shapes (was 1.3 MiB here); the room's boxes still leave ~60 kB per env.
-    ours = sum(s.size_diff for s in grown if s.traceback[0].filename.endswith("objects.py"))
-    assert ours < 50_000, f"{ours / 2**20:.2f} MiB still allocated from lamp_envs/objects.py"
+    # The objects' shapes (was 1.3 MiB here) and the room's boxes (was ~60 kB per env).
+    ours = sum(
+        s.size_diff for s in grown if s.traceback[0].filename.endswith(("objects.py", "sim.py"))
+    )
+    assert ours < 50_000, f"{ours / 2**20:.2f} MiB still allocated from lamp_envs' meshes"

@@ -28,6 +28,7 @@ import lamp_envs
 from lamp_agents.feature_sac.config import NOVELTIES, FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+from lamp_agents.files import replacing
 from lamp_agents.locks import hold_logdir
 from lamp_agents.sb3.evaluation import (
     CURVE_FILE,
@@ -165,7 +166,8 @@ def _learn(
     finally:
         if close is not None:
             close()
-    agent.save(logdir / MODEL_FILE)
+    with replacing(logdir / MODEL_FILE) as tmp:
+        agent.save(tmp)
     return agent
 
 

@@ -13,13 +13,13 @@ tensors do not fit the agent (another preset, another env).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from lamp_agents.files import replacing
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.config import MWMConfig, config_from_dict, config_to_dict
 
@@ -38,9 +38,8 @@ def save_checkpoint(path: str | Path, agent: MWMAgent, **extra: Any) -> Path:
         "train_steps": agent.train_steps,
         **extra,
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        torch.save(state, tmp)
     return path
 
 

@@ -18,6 +18,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
+from lamp_agents.files import replacing
 from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCallback
 from lamp_agents.sb3.finetune import finetune, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
@@ -78,7 +79,8 @@ def _learn(
 ) -> PPO:
     curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
     agent.learn(total_timesteps=steps, callback=CallbackList([curve, *callbacks]))
-    agent.save(folder / MODEL_FILE)
+    with replacing(folder / MODEL_FILE) as tmp:
+        agent.save(tmp)
     return agent
 
 
@@ -133,7 +135,8 @@ def train(
         seed=seed, model=model, env_kwargs=config.env_kwargs(),
         callback=CallbackList([curve, *callbacks]), **config.ppo_kwargs(),
     )  # fmt: skip
-    agent.save(folder / MODEL_FILE)
+    with replacing(folder / MODEL_FILE) as tmp:
+        agent.save(tmp)
     return agent
 
 

@@ -278,19 +278,15 @@ def test_saved_episodes_resume_with_identical_samples_and_counters(tmp_path):
         Replay(None).load_state_dict(state)
 
 
-def test_a_half_written_file_of_a_crash_is_ignored(tmp_path, monkeypatch):
-    replay = Replay(tmp_path)
+def test_a_half_written_file_of_a_crash_is_ignored(tmp_path):
+    replay = Replay(tmp_path / "run")
     replay.add(record(5))
-
-    def killed(*args):
-        raise OSError("killed")
-
-    with monkeypatch.context() as patch:
-        patch.setattr(os, "replace", killed)  # the process dies between writing and renaming
-        with pytest.raises(OSError, match="killed"):
-            replay.add(record(6, episode=1))
-    (temp,) = tmp_path.glob("*.tmp")
-    temp.write_bytes(temp.read_bytes()[: temp.stat().st_size // 2])
+    other = Replay(tmp_path / "other")
+    other.add(record(5)), other.add(record(6, episode=1))
+    whole = (tmp_path / "other" / "000000001-6.npz").read_bytes()
+    # kill -9 while the second episode was being written: half its bytes, under the temp name
+    (tmp_path / "run" / "000000001-6.npz.tmp").write_bytes(whole[: len(whole) // 2])
+    tmp_path = tmp_path / "run"
     resumed = Replay(tmp_path)
     assert (resumed.num_episodes, resumed.num_steps, resumed.stored_episodes) == (1, 5, 1)
     resumed.add(record(6, episode=1))

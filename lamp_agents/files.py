@@ -1,0 +1,49 @@
+"""Writing a run's files so that a failed write loses nothing: each file is written to a
+temporary sibling and renamed over the old one only when whole.
+
+A full disk surfaces from NumPy, torch's zip writer or SB3 as an ``OSError`` or a bare
+``RuntimeError("... file write failed")``; :func:`replacing` turns either into one
+``OSError`` that names the file, the free space left on its disk, and that the previous
+version is intact.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+MiB = 2**20
+
+
+@contextmanager
+def replacing(path: str | Path) -> Iterator[Path]:
+    """``with replacing(path) as tmp:`` write ``tmp``; on leaving, ``tmp`` replaces ``path``."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except (OSError, RuntimeError) as error:
+        tmp.unlink(missing_ok=True)
+        free = _free_bytes(path.parent)
+        kept = "the previous version is unchanged" if path.exists() else "nothing was replaced"
+        raise OSError(
+            errno.ENOSPC if free < 64 * MiB else getattr(error, "errno", None) or errno.EIO,
+            f"could not write {path} ({error}); its disk has {free / MiB:.0f} MiB free "
+            f"(a full disk fails this way: free some space and run the command again, it "
+            f"resumes); {kept}",
+        ) from error
+
+
+def _free_bytes(folder: Path) -> int:
+    """Free space on the disk ``folder`` is (or would be) on."""
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return shutil.disk_usage(folder).free
+
+
+__all__ = ["replacing"]
