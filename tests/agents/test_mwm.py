@@ -297,6 +297,18 @@ def test_moving_average():
     np.testing.assert_allclose(moving_average(values, 2), [1.0, 2.0, 4.0, 6.0])
 
 
+def test_any_config_field_is_set_from_the_cli_and_saved(tmp_path, capsys):
+    logdir = tmp_path / "run"
+    assert main(_cli("pretrain", "--steps", str(EPISODE), "--logdir", str(logdir),
+                     "--set", "rssm_deter=24", "alpha=0.5")) == 0  # fmt: skip
+    config = read_checkpoint(logdir / "checkpoint.pt")["config"]
+    assert config["rssm_deter"] == 24 and config["alpha"] == 0.5
+    assert config["rssm_deter"] != TINY.rssm_deter  # not the preset's value
+    with pytest.raises(SystemExit):
+        main(_cli("pretrain", "--logdir", str(tmp_path / "bad"), "--set", "no_such_field=1"))
+    assert "no_such_field" in capsys.readouterr().err
+
+
 def test_cli_errors_are_clear(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["finetune", "--agent", "mwm", "--checkpoint", str(tmp_path / "none.pt"), "--env",
