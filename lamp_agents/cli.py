@@ -20,6 +20,7 @@ from typing import Any
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.locks import LogdirInUse
 from lamp_envs import PRETRAIN_ENV_ID
+from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 DEFAULT_PRESET = "quick"
 
@@ -205,8 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--arms", nargs="+", help=f"among {', '.join(ARMS)} (default: the preset's)")
     exp.add_argument("--seeds", nargs="+", type=int, help="(default: the preset's)")
     exp.add_argument(
-        "--prompt-styles", nargs="+", type=int, default=[2], help="Figure 6: e.g. 1 2 6"
-    )
+        "--prompt-styles", nargs="+", type=int, default=[DEFAULT_PROMPT_STYLE],
+        help="Figure 6: e.g. 1 2 6",
+    )  # fmt: skip
     exp.add_argument(
         "--reward-models", nargs="+", default=["builtin"],
         help="Figure 7: e.g. builtin r3m clip-zest video",
@@ -267,7 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=AGENT_PRESETS,
     )
     pre.add_argument("--env", default=PRETRAIN_ENV_ID)
-    pre.add_argument("--prompt-style", type=int, default=2, help="the paper's style 1-6")
+    pre.add_argument(
+        "--prompt-style", type=int, default=DEFAULT_PROMPT_STYLE, help="the paper's style 1-6"
+    )
     _run_arguments(pre, steps=30_000)
 
     fin = sub.add_parser(

@@ -7,7 +7,7 @@ wrapper reuses, and the observation key and spaces of the instruction embedding.
 
 from lamp_rewards.instruction import InstructionWrapper
 from lamp_rewards.models import MODEL_LOADERS, RewardModel, load_reward_model
-from lamp_rewards.prompts import PROMPT_STYLES, PromptSampler
+from lamp_rewards.prompts import DEFAULT_PROMPT_STYLE, PROMPT_STYLES, PromptSampler
 from lamp_rewards.running_stats import RunningMeanStd
 from lamp_rewards.wrappers import (
     LANG_KEY,
@@ -26,6 +26,7 @@ from lamp_rewards.wrappers import (
 )
 
 __all__ = [
+    "DEFAULT_PROMPT_STYLE",
     "LANG_KEY",
     "MODEL_LOADERS",
     "PROMPT_STYLES",

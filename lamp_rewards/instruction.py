@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from lamp_rewards.models.base import RewardModel
-from lamp_rewards.prompts import PromptSampler
+from lamp_rewards.prompts import DEFAULT_PROMPT_STYLE, PromptSampler
 from lamp_rewards.wrappers import LANG_KEY, instruction_embedding, with_lang_space
 
 
@@ -31,7 +31,7 @@ class InstructionWrapper(gym.Wrapper):
         env: gym.Env,
         model: RewardModel,
         instruction: str | None = None,
-        prompt_style: int = 2,
+        prompt_style: int = DEFAULT_PROMPT_STYLE,
     ):
         super().__init__(env)
         if instruction is not None and not instruction.strip():

@@ -45,7 +45,7 @@ from gymnasium.vector.utils import batch_space
 import lamp_envs
 from lamp_rewards.models import load_reward_model
 from lamp_rewards.models.base import RewardModel, fast_inference
-from lamp_rewards.prompts import PromptSampler
+from lamp_rewards.prompts import DEFAULT_PROMPT_STYLE, PromptSampler
 from lamp_rewards.running_stats import RunningMeanStd
 
 REWARD_MODES = ("replace", "add")
@@ -410,7 +410,7 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
         self,
         env: gym.Env,
         model: RewardModel | None = None,
-        prompt_style: int | None = 2,
+        prompt_style: int | None = DEFAULT_PROMPT_STYLE,
         prompts: Prompts = None,
         image_key: str | None = None,
         reward_mode: str = "replace",
@@ -530,7 +530,7 @@ class VectorLanguageRewardWrapper(VectorWrapper):
         self,
         envs: VectorEnv,
         model: RewardModel | None = None,
-        prompt_style: int | None = 2,
+        prompt_style: int | None = DEFAULT_PROMPT_STYLE,
         prompts: Prompts = None,
         image_key: str | None = None,
         reward_mode: str = "replace",

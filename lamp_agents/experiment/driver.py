@@ -22,7 +22,6 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from lamp_agents.experiment.grid import (
-    DEFAULT_PROMPT_STYLE,
     DEFAULT_REWARD_MODEL,
     ExperimentConfig,
     Pretraining,
@@ -44,6 +43,7 @@ from lamp_agents.experiment.storage import (
     own_logdir,
     read_rows,
 )
+from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended
 STEPS_FILE = ".steps"  # a job's env steps so far, for the driver's progress bar

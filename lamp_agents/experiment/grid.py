@@ -24,9 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import lamp_envs
+from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 TASK_IDS = lamp_envs.TASK_ENV_IDS
-DEFAULT_PROMPT_STYLE, DEFAULT_REWARD_MODEL = 2, "builtin"
+DEFAULT_REWARD_MODEL = "builtin"
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from lamp_agents.sb3.evaluation import (
 from lamp_agents.sb3.finetune import linear_probe_critic, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
-from lamp_rewards import RewardModel, load_reward_model
+from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 MODEL_FILE = "model.zip"
 
@@ -89,7 +89,7 @@ def make_pretrain_venv(
     config: FeatureSACConfig,
     models: Models,
     seed: int,
-    prompt_style: int = 2,
+    prompt_style: int = DEFAULT_PROMPT_STYLE,
     n_envs: int | None = None,
     novelty: bool = True,
 ) -> VecEnv:
@@ -231,7 +231,7 @@ def pretrain(
     steps: int,
     logdir: str | Path,
     seed: int = 0,
-    prompt_style: int = 2,
+    prompt_style: int = DEFAULT_PROMPT_STYLE,
     reward_model: str = "builtin",
     reward_checkpoint: str | None = None,
     eval_every: int = 5_000,

@@ -17,14 +17,14 @@ from gymnasium import spaces
 
 import lamp_envs
 from lamp_agents.mwm.config import MWMConfig
-from lamp_rewards import InstructionWrapper, RewardModel
+from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel
 
 
 def make_env(
     env_id: str,
     model: RewardModel,
     image_size: int,
-    prompt_style: int = 2,
+    prompt_style: int = DEFAULT_PROMPT_STYLE,
     instruction: str | None = None,
     render: bool = False,
     max_episode_steps: int | None = None,

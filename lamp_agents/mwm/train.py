@@ -43,7 +43,7 @@ from lamp_agents.mwm.config import MWMConfig, config_to_dict
 from lamp_agents.mwm.envs import make_env
 from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler
 from lamp_agents.video import save_gif
-from lamp_rewards import InstructionWrapper, RewardModel, load_reward_model
+from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel, load_reward_model
 
 CHECKPOINT = "checkpoint.pt"
 EPISODE_SEED_STRIDE = 100_000
@@ -296,7 +296,7 @@ def pretrain(
     steps: int = 100_000,
     seed: int = 0,
     reward_model: RewardModel | None = None,
-    prompt_style: int = 2,
+    prompt_style: int = DEFAULT_PROMPT_STYLE,
     device: str = "cpu",
     max_episode_steps: int | None = None,
     progress: bool = True,

@@ -31,6 +31,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from lamp_agents.sb3.terminal import TERMINAL_KEY, map_terminal_observations
 from lamp_rewards import (
+    DEFAULT_PROMPT_STYLE,
     LANG_KEY,
     EpisodeScorer,
     FrameSource,
@@ -72,7 +73,7 @@ class LanguageRewardVecWrapper(VecEnvWrapper):
         self,
         venv: VecEnv,
         model: RewardModel | None = None,
-        prompt_style: int | None = 2,
+        prompt_style: int | None = DEFAULT_PROMPT_STYLE,
         prompts: Prompts = None,
         image_key: str = "image_front",
         objects_key: str = "objects",

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 import lamp_envs
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
-from lamp_rewards import RewardModel
+from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 
 def make_pretrain_venv(
@@ -28,7 +28,7 @@ def make_pretrain_venv(
     n_envs: int = 2,
     alpha: float = 0.9,
     model: RewardModel | None = None,
-    prompt_style: int | None = 2,
+    prompt_style: int | None = DEFAULT_PROMPT_STYLE,
     image_size: int = 64,
     seed: int = 0,
     vec_env_cls: type[VecEnv] = DummyVecEnv,

@@ -23,7 +23,7 @@ from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCal
 from lamp_agents.sb3.finetune import finetune, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
-from lamp_rewards import RewardModel
+from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 MODEL_FILE = "model.zip"
 
@@ -90,7 +90,7 @@ def _task_venv(env_id: str, config: PPOConfig, model: RewardModel, seed: int) ->
 
 def pretrain(
     config: PPOConfig, alpha: float, novelty: str, steps: int, folder: Path, model: RewardModel,
-    seed: int = 0, prompt_style: int = 2, eval_every: int = 5_000,
+    seed: int = 0, prompt_style: int = DEFAULT_PROMPT_STYLE, eval_every: int = 5_000,
     callbacks: Sequence[BaseCallback] = (),
 ) -> PPO:  # fmt: skip
     """PPO on ``alpha * r_RND + (1 - alpha) * r_LAMP``; evaluations log the pretraining env's

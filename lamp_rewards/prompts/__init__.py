@@ -32,6 +32,7 @@ NOUN_SLOT = "[NOUN]"
 
 # The paper's templates, worded as in its "Language Prompting" ablation. In styles 2-5 "and" means
 # "combined with": a verb structure whose [NOUN] slot gets the noun.
+DEFAULT_PROMPT_STYLE = 2  # the paper's main experiments' style (its Figure 6 picks it)
 PROMPT_STYLES: dict[int, str] = {
     1: "Pick up the [NOUN].",
     2: "[RELEVANT VERB] and [SYNONYM NOUN].",
@@ -275,6 +276,7 @@ class PromptSampler:
 
 
 __all__ = [
+    "DEFAULT_PROMPT_STYLE",
     "IRRELEVANT_VERBS",
     "NOUN_SLOT",
     "PROMPT_STYLES",
