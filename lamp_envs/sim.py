@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +71,24 @@ def box_mesh_file(half_extents: tuple[float, float, float], texture_size: float 
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """The quaternion (xyzw) of a rotation by ``yaw`` radians about the vertical axis."""
     return (0.0, 0.0, float(np.sin(yaw / 2)), float(np.cos(yaw / 2)))
+
+
+Rgba = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Part:
+    """One primitive of a compound body, placed in the body's frame (see
+    :meth:`Simulator.create_compound`; ``lamp_envs.tasks.parts`` builds them)."""
+
+    shape: int  # pybullet.GEOM_BOX or GEOM_CYLINDER
+    rgba: Rgba
+    position: Vec3 = (0.0, 0.0, 0.0)
+    half_extents: Vec3 = (0.0, 0.0, 0.0)  # boxes
+    radius: float = 0.0  # cylinders
+    height: float = 0.0  # cylinders
+    yaw: float = 0.0
+    collide: bool = True
 
 
 class BulletClient:
@@ -174,6 +193,107 @@ class Simulator:
     def create_sphere(self, radius: float, position: Vec3, rgba, **kwargs) -> int:
         return self.create_primitive(pybullet.GEOM_SPHERE, position, rgba, radius=radius, **kwargs)
 
+    def compound_shapes(self, parts: Sequence[Part]) -> tuple[int, int]:
+        """A collision and a visual shape made of ``parts``, for a multibody's base or a link.
+
+        One body with several shapes keeps pybullet's tables and the contact queries small, where
+        a body per primitive would not.
+        """
+
+        def arrays(selected: Sequence[Part], prefix: str) -> dict:
+            return {
+                "shapeTypes": [p.shape for p in selected],
+                "halfExtents": [p.half_extents for p in selected],
+                "radii": [p.radius for p in selected],
+                "lengths": [p.height for p in selected],
+                f"{prefix}FramePositions": [p.position for p in selected],
+                f"{prefix}FrameOrientations": [yaw_quaternion(p.yaw) for p in selected],
+            }
+
+        solid = [p for p in parts if p.collide]
+        collision = self.bullet.createCollisionShapeArray(**arrays(solid, "collision"))
+        visual = self.bullet.createVisualShapeArray(
+            **arrays(parts, "visual"), rgbaColors=[p.rgba for p in parts]
+        )
+        return collision, visual
+
+    def create_compound(
+        self, parts: Sequence[Part], mass: float = 0.0, friction: float = 1.0
+    ) -> int:
+        """One rigid body made of ``parts`` (a static one for ``mass=0``); its frame is the
+        parts'. pybullet puts the centre of mass at the frame origin, so place the parts around
+        it; place the body later with :meth:`set_pose`."""
+        collision, visual = self.compound_shapes(parts)
+        body = self.bullet.createMultiBody(
+            baseMass=mass, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual
+        )
+        self.set_friction(body, lateral=friction)
+        return body
+
+    def create_slider(
+        self,
+        base: Sequence[Part],
+        cylinder: Part,
+        height: float,
+        travel: float,
+        mass: float,
+        spring_force: float,
+    ) -> int:
+        """A fixed base of ``base`` parts with one link, the vertical ``cylinder`` centred
+        ``height`` above the base frame, on a prismatic joint (joint 0) that slides from 0 down
+        to ``-travel``; a position motor of ``spring_force`` newtons pushes it back to 0 (a
+        button's spring)."""
+        bullet = self.bullet
+        base_collision, base_visual = self.compound_shapes(base)
+        link_collision = bullet.createCollisionShape(
+            pybullet.GEOM_CYLINDER, radius=cylinder.radius, height=cylinder.height
+        )
+        link_visual = bullet.createVisualShape(
+            pybullet.GEOM_CYLINDER,
+            radius=cylinder.radius,
+            length=cylinder.height,
+            rgbaColor=cylinder.rgba,
+        )
+        body = bullet.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=base_collision,
+            baseVisualShapeIndex=base_visual,
+            linkMasses=[mass],
+            linkCollisionShapeIndices=[link_collision],
+            linkVisualShapeIndices=[link_visual],
+            linkPositions=[(0, 0, height)],
+            linkOrientations=[(0, 0, 0, 1)],
+            linkInertialFramePositions=[(0, 0, 0)],
+            linkInertialFrameOrientations=[(0, 0, 0, 1)],
+            linkParentIndices=[0],
+            linkJointTypes=[pybullet.JOINT_PRISMATIC],
+            linkJointAxis=[(0, 0, 1)],
+        )
+        bullet.changeDynamics(body, 0, jointLowerLimit=-travel, jointUpperLimit=0.0)
+        bullet.setJointMotorControl2(
+            body, 0, pybullet.POSITION_CONTROL, targetPosition=0.0, force=spring_force
+        )
+        return body
+
+    def joint_position(self, body: int, joint: int) -> float:
+        return float(self.bullet.getJointState(body, joint)[0])
+
+    def reset_joint(self, body: int, joint: int, position: float) -> None:
+        """Teleport a joint to ``position`` at rest."""
+        self.bullet.resetJointState(body, joint, position, 0.0)
+
+    def set_friction(
+        self,
+        body: int,
+        lateral: float | None = None,
+        rolling: float | None = None,
+        spinning: float | None = None,
+    ) -> None:
+        """Friction coefficients of a body's base (the ones given)."""
+        given = {"lateralFriction": lateral, "rollingFriction": rolling,
+                 "spinningFriction": spinning}  # fmt: skip
+        self.bullet.changeDynamics(body, -1, **{k: v for k, v in given.items() if v is not None})
+
     def position(self, body: int, link: int = -1) -> np.ndarray:
         if link == -1:
             return np.array(self.bullet.getBasePositionAndOrientation(body)[0])
@@ -201,6 +321,20 @@ class Simulator:
             com_position, com_orientation, *inverse
         )
         return np.array(position), np.array(orientation)
+
+    def world_point(self, body: int, offset: Vec3, base_frame: bool = False) -> np.ndarray:
+        """The world position of ``offset``, given in the frame of ``body``'s centre of mass (or
+        of its base frame, with ``base_frame``)."""
+        if base_frame:
+            position, orientation = self.frame_pose(body)
+        else:
+            position, orientation = self.bullet.getBasePositionAndOrientation(body)
+        rotation = np.array(self.bullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        return np.asarray(position) + rotation @ np.asarray(offset)
+
+    def lowest_point(self, body: int) -> float:
+        """The height of the bottom of ``body``'s bounding box."""
+        return float(self.bullet.getAABB(body)[0][2])
 
     def local_point(self, body: int, point: np.ndarray) -> np.ndarray:
         """``point`` (world frame) in the frame of ``body``'s base (its centre of mass)."""
@@ -249,6 +383,10 @@ class Simulator:
         if path not in self._textures:
             self._textures[path] = self.bullet.loadTexture(path)
         return self._textures[path]
+
+    def set_colour(self, body: int, rgba) -> None:
+        """Recolour a body (its texture, if any, stays); alpha 0 hides it."""
+        self.bullet.changeVisualShape(body, -1, rgbaColor=rgba)
 
     def set_look(self, body: int, rgba, texture_path: str | None = None) -> None:
         """Give a body a flat colour, or an image texture (``-1`` texture id clears it)."""

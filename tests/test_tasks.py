@@ -5,14 +5,21 @@ image size, so small images only make the tests faster. (The env checkers run at
 ``test_env.py``.)
 """
 
+import inspect
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import lamp_envs
 from lamp_envs.demo import expert_episode
+from lamp_envs.tasks.phone_on_base import PhoneOnBase
+from lamp_envs.tasks.pick_up_cup import PickUpCup
+from lamp_envs.tasks.push_button import PushButton
+from lamp_envs.tasks.put_rubbish_in_bin import PutRubbishInBin
+from lamp_envs.tasks.reach_target import ReachTarget
 
-DOWNSTREAM = tuple(e for e in lamp_envs.ENV_IDS if e != "LampPretrain-v0")
+DOWNSTREAM = lamp_envs.TASK_ENV_IDS
 SMALL = 16
 
 
@@ -105,3 +112,39 @@ def test_expert_succeeds_in_90_percent_of_50_episodes(env_id):
     successes = sum(expert_episode(env, seed, until_success=True)[0] for seed in range(50))
     assert successes >= 45
     env.close()
+
+
+# --- the shaped rewards as functions of named quantities -----------------------------------
+
+
+def test_shaped_reward_is_its_function_of_the_named_terms(env):
+    task = env.unwrapped.task
+    env.reset(seed=5)
+    terms = task.reward_terms()
+    assert set(terms) == set(inspect.signature(task.reward).parameters)
+    assert all(np.isfinite(v) for v in terms.values())
+    assert task.shaped_reward() == pytest.approx(task.reward(**task.reward_terms()))
+
+
+def test_reach_and_push_rewards_fall_with_distance_and_push_pays_for_depth():
+    assert ReachTarget.reward(tip_to_target=0.05) > ReachTarget.reward(tip_to_target=0.2)
+    assert PushButton.reward(tip_to_button=0.0, depression=0.004) == 0.0
+    assert PushButton.reward(tip_to_button=0.0, depression=0.0) == pytest.approx(-0.03)
+    assert PushButton.reward(0.1, 0.002) < PushButton.reward(0.1, 0.003)
+
+
+def test_staged_rewards_rank_every_later_stage_above_every_earlier_one():
+    far, near = 1.5, 0.0
+    reach = [PickUpCup.reward(0.0, d, far) for d in (far, near)]
+    carry = [PickUpCup.reward(1.0, near, d) for d in (far, near)]
+    assert reach[0] < reach[1] <= 1.0 < carry[0] < carry[1] <= 2.0
+    off_base = PhoneOnBase.reward(0.0, 1.0, near, near)
+    held, released = (PhoneOnBase.reward(1.0, grasped, far, far) for grasped in (1.0, 0.0))
+    assert off_base < held < released
+    stages = [
+        PutRubbishInBin.reward(0.0, 0.0, near, far, far, 0.0),  # reaching
+        PutRubbishInBin.reward(0.0, 1.0, near, near, far, 0.0),  # lifting
+        PutRubbishInBin.reward(0.0, 1.0, near, far, near, 1.0),  # carrying to the bin
+        PutRubbishInBin.reward(1.0, 0.0, far, far, far, 1.0),  # in the bin
+    ]
+    assert stages == sorted(stages) and len(set(stages)) == 4

@@ -112,8 +112,19 @@ class Task(ABC):
         """Whether the task is achieved in the current state."""
 
     @abstractmethod
+    def reward_terms(self) -> dict[str, float]:
+        """The named quantities of the current state (distances in metres, flags as 0/1) that
+        the shaped reward is a function of."""
+
+    @staticmethod
+    @abstractmethod
+    def reward(**terms: float) -> float:
+        """The shaped reward as a pure function of :meth:`reward_terms`' quantities, so a test
+        can call it on any values."""
+
     def shaped_reward(self) -> float:
         """Dense reward of the current state (the LAMP fork of RLBench's shaping)."""
+        return float(self.reward(**self.reward_terms()))
 
     @abstractmethod
     def expert_plan(self) -> list[Waypoint]:

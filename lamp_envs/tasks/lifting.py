@@ -38,9 +38,7 @@ class LiftOutTask(Task):
         self.goal = self.rest + (0.0, 0.0, self.goal_lift)
 
     def grip_point(self) -> np.ndarray:
-        position, orientation = self.sim.bullet.getBasePositionAndOrientation(self.item)
-        rotation = np.array(self.sim.bullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        return np.asarray(position) + rotation @ np.asarray(self.grip_offset)
+        return self.sim.world_point(self.item, self.grip_offset)
 
     def lifted(self) -> float:
         return float(self.grip_point()[2] - self.rest[2])
@@ -48,11 +46,15 @@ class LiftOutTask(Task):
     def is_success(self) -> bool:
         return self.grasped(self.item) and self.lifted() > self.success_lift
 
-    def shaped_reward(self) -> float:
+    def reward_terms(self) -> dict[str, float]:
         grip = self.grip_point()
-        return staged_reward(
-            self.grasped(self.item), distance(grip, self.tip()), distance(grip, self.goal)
-        )
+        return {"grasped": float(self.grasped(self.item)),
+                "tip_to_item": distance(grip, self.tip()),
+                "item_to_goal": distance(grip, self.goal)}  # fmt: skip
+
+    @staticmethod
+    def reward(grasped: float, tip_to_item: float, item_to_goal: float) -> float:
+        return staged_reward(bool(grasped), tip_to_item, item_to_goal)
 
     def expert_plan(self) -> list[Waypoint]:
         return [

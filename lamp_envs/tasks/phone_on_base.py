@@ -19,7 +19,7 @@ import numpy as np
 
 from lamp_envs.sim import yaw_quaternion
 from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints, staged_reward
-from lamp_envs.tasks.parts import box, compound_body
+from lamp_envs.tasks.parts import box
 
 SCREEN = (0.55, 0.8, 0.95, 1.0)
 SLOT_GREEN = (0.2, 0.75, 0.3, 1.0)
@@ -46,8 +46,7 @@ class PhoneOnBase(Task):
 
     def build(self) -> None:
         px, py, pz = PHONE_HALF
-        self.phone = compound_body(
-            self.sim,
+        self.phone = self.sim.create_compound(
             [
                 box(PHONE_HALF, (0, 0, 0), (0.12, 0.12, 0.16, 1)),
                 box((px * 0.75, py * 0.8, 0.001), (0.005, 0, pz), SCREEN, collide=False),
@@ -57,14 +56,13 @@ class PhoneOnBase(Task):
         stop_x = SLOT_HALF[0] + STOP_HALF[0]
         stop_z = 2 * PAD_HALF[2] + STOP_HALF[2]
         stop_colour = (0.45, 0.45, 0.5, 1)
-        self.base = compound_body(
-            self.sim,
+        self.base = self.sim.create_compound(
             [
                 box(PAD_HALF, (0, 0, PAD_HALF[2]), (0.92, 0.92, 0.9, 1)),
                 box((*SLOT_HALF, 0.001), (0, 0, 2 * PAD_HALF[2]), SLOT_GREEN, collide=False),
                 box(STOP_HALF, (stop_x, 0, stop_z), stop_colour),
                 box(STOP_HALF, (-stop_x, 0, stop_z), stop_colour),
-            ],
+            ]
         )
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -86,12 +84,17 @@ class PhoneOnBase(Task):
     def is_success(self) -> bool:
         return self.on_base() and not self.grasped(self.phone)
 
-    def shaped_reward(self) -> float:
-        grasped = self.grasped(self.phone)
-        if self.on_base():
-            return 3.0 if grasped else 4.0
+    def reward_terms(self) -> dict[str, float]:
         phone = self.phone_position()
-        return staged_reward(grasped, distance(phone, self.tip()), distance(phone, self.rest))
+        return {"on_base": float(self.on_base()), "grasped": float(self.grasped(self.phone)),
+                "tip_to_phone": distance(phone, self.tip()),
+                "phone_to_base": distance(phone, self.rest)}  # fmt: skip
+
+    @staticmethod
+    def reward(on_base: float, grasped: float, tip_to_phone: float, phone_to_base: float) -> float:
+        if on_base:
+            return 3.0 if grasped else 4.0
+        return staged_reward(bool(grasped), tip_to_phone, phone_to_base)
 
     def expert_plan(self) -> list[Waypoint]:
         above_rest = self.rest + (0.0, 0.0, CARRY_HEIGHT)

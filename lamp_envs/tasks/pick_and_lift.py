@@ -48,11 +48,15 @@ class PickAndLift(Task):
         grasped = self.grasped(self.block)
         return grasped and distance(self.block_position(), self.goal) < SUCCESS_DISTANCE
 
-    def shaped_reward(self) -> float:
+    def reward_terms(self) -> dict[str, float]:
         block = self.block_position()
-        return staged_reward(
-            self.grasped(self.block), distance(block, self.tip()), distance(block, self.goal)
-        )
+        return {"grasped": float(self.grasped(self.block)),
+                "tip_to_block": distance(block, self.tip()),
+                "block_to_goal": distance(block, self.goal)}  # fmt: skip
+
+    @staticmethod
+    def reward(grasped: float, tip_to_block: float, block_to_goal: float) -> float:
+        return staged_reward(bool(grasped), tip_to_block, block_to_goal)
 
     def expert_plan(self) -> list[Waypoint]:
         return [

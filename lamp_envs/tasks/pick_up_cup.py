@@ -16,7 +16,7 @@ import numpy as np
 
 from lamp_envs.sim import yaw_quaternion
 from lamp_envs.tasks.lifting import LiftOutTask, side_yaw
-from lamp_envs.tasks.parts import Part, Rgba, box, compound_body, cylinder
+from lamp_envs.tasks.parts import Part, Rgba, box, cylinder
 
 CUP_RADIUS = 0.028
 CUP_HEIGHT = 0.08
@@ -56,8 +56,8 @@ class PickUpCup(LiftOutTask):
     success_lift = 0.08
 
     def build(self) -> None:
-        self.item = compound_body(self.sim, cup_parts(RED), mass=CUP_MASS)
-        self.distractor = compound_body(self.sim, cup_parts(BLUE), mass=CUP_MASS)
+        self.item = self.sim.create_compound(cup_parts(RED), mass=CUP_MASS)
+        self.distractor = self.sim.create_compound(cup_parts(BLUE), mass=CUP_MASS)
 
     def reset(self, rng: np.random.Generator) -> None:
         xy = rng.uniform(LOW, HIGH)

@@ -109,7 +109,7 @@ class Pretrain(Task):
         if body is None:
             body = spawn_object(self.sim.client_id, instance, (0, 0, 0), (0, 0, 0, 1), {})
             self._pool[instance.key] = body
-        self.sim.bullet.changeVisualShape(body, -1, rgbaColor=instance.rgba)
+        self.sim.set_colour(body, instance.rgba)
         self.sim.wake(body)
         return body
 
@@ -118,7 +118,7 @@ class Pretrain(Task):
         spot = list(self._pool).index(instance.key)
         self.sim.set_pose(body, (PARKING_X + 0.5 * spot, PARKING_Y, 0.0))
         self.sim.sleep(body)
-        self.sim.bullet.changeVisualShape(body, -1, rgbaColor=(0, 0, 0, 0))
+        self.sim.set_colour(body, (0, 0, 0, 0))
 
     def parked_bodies(self) -> tuple[int, ...]:
         active = {body for body, _ in self.objects}
@@ -138,8 +138,12 @@ class Pretrain(Task):
     def is_success(self) -> bool:
         return any(self.grasped(b) and self.lifted(b) for b, _ in self.objects)
 
-    def shaped_reward(self) -> float:
-        return 0.0
+    def reward_terms(self) -> dict[str, float]:
+        return {}
+
+    @staticmethod
+    def reward() -> float:
+        return 0.0  # pretraining's reward is the VLM's (and its evaluation, eval_reward)
 
     def eval_reward(self) -> float:
         tip = self.tip()
@@ -159,9 +163,7 @@ class Pretrain(Task):
 
     def grasp_point(self, body: int, instance: ObjectInstance) -> np.ndarray:
         """The instance's grasp point in the world, from the body's current pose."""
-        position, orientation = self.sim.frame_pose(body)
-        rotation = np.array(self.sim.bullet.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        return position + rotation @ np.asarray(instance.grasp_point)
+        return self.sim.world_point(body, instance.grasp_point, base_frame=True)
 
     def expert_plan(self) -> list[Waypoint]:
         """Pick up the object nearest to the gripper: above it, down, close, lift."""

@@ -18,7 +18,7 @@ import numpy as np
 
 from lamp_envs.sim import yaw_quaternion
 from lamp_envs.tasks.base import Task, Waypoint, distance
-from lamp_envs.tasks.parts import box, compound_shapes
+from lamp_envs.tasks.parts import box, cylinder
 
 BASE_HALF = (0.05, 0.05, 0.012)
 BUTTON_RADIUS = 0.03
@@ -29,7 +29,7 @@ BUTTON_MASS = 0.02
 SUCCESS_DEPRESSION = 0.003
 PUSH_DEPTH = 0.007  # how far below the button's rest top the expert aims the fingertips
 FINGERTIP_BELOW_TIP = 0.009  # the closed fingertips reach this far below the tip point
-BUTTON_JOINT = 0
+BUTTON_JOINT = 0  # the slider's one joint
 
 
 class PushButton(Task):
@@ -44,52 +44,26 @@ class PushButton(Task):
     )
 
     def build(self) -> None:
-        bullet = self.sim.bullet
         base_top = 2 * BASE_HALF[2]
         collar = box((0.037, 0.037, 0.001), (0, 0, base_top), (0.15, 0.15, 0.15, 1), collide=False)
-        base_collision, base_visual = compound_shapes(
-            self.sim, [box(BASE_HALF, (0, 0, BASE_HALF[2]), (0.55, 0.55, 0.58, 1)), collar]
-        )
-        button_collision = bullet.createCollisionShape(
-            bullet.GEOM_CYLINDER, radius=BUTTON_RADIUS, height=2 * BUTTON_HALF_HEIGHT
-        )
-        button_visual = bullet.createVisualShape(
-            bullet.GEOM_CYLINDER,
-            radius=BUTTON_RADIUS,
-            length=2 * BUTTON_HALF_HEIGHT,
-            rgbaColor=(0.9, 0.08, 0.08, 1),
-        )
+        base = [box(BASE_HALF, (0, 0, BASE_HALF[2]), (0.55, 0.55, 0.58, 1)), collar]
+        button = cylinder(BUTTON_RADIUS, 2 * BUTTON_HALF_HEIGHT, (0, 0, 0), (0.9, 0.08, 0.08, 1))
         self.rest_top_height = base_top + TRAVEL
-        self.body = bullet.createMultiBody(
-            baseMass=0.0,
-            baseCollisionShapeIndex=base_collision,
-            baseVisualShapeIndex=base_visual,
-            linkMasses=[BUTTON_MASS],
-            linkCollisionShapeIndices=[button_collision],
-            linkVisualShapeIndices=[button_visual],
-            linkPositions=[(0, 0, self.rest_top_height - BUTTON_HALF_HEIGHT)],
-            linkOrientations=[(0, 0, 0, 1)],
-            linkInertialFramePositions=[(0, 0, 0)],
-            linkInertialFrameOrientations=[(0, 0, 0, 1)],
-            linkParentIndices=[0],
-            linkJointTypes=[bullet.JOINT_PRISMATIC],
-            linkJointAxis=[(0, 0, 1)],
-        )
-        bullet.changeDynamics(self.body, BUTTON_JOINT, jointLowerLimit=-TRAVEL, jointUpperLimit=0.0)
-        bullet.setJointMotorControl2(
-            self.body, BUTTON_JOINT, bullet.POSITION_CONTROL, targetPosition=0.0, force=SPRING_FORCE
-        )
+        self.body = self.sim.create_slider(
+            base, button, self.rest_top_height - BUTTON_HALF_HEIGHT, TRAVEL, BUTTON_MASS,
+            SPRING_FORCE,
+        )  # fmt: skip
 
     def reset(self, rng: np.random.Generator) -> None:
         xy = rng.uniform((-0.15, -0.2), (0.15, 0.2))
         yaw = rng.uniform(-np.pi / 4, np.pi / 4)
         self.sim.set_pose(self.body, (*xy, 0.0), yaw_quaternion(yaw))
-        self.sim.bullet.resetJointState(self.body, BUTTON_JOINT, 0.0, 0.0)
+        self.sim.reset_joint(self.body, BUTTON_JOINT, 0.0)
         self.rest_top = np.array([*xy, self.rest_top_height])
 
     def depression(self) -> float:
         """How far the button is pushed in, in metres (0 at rest)."""
-        return -self.sim.bullet.getJointState(self.body, BUTTON_JOINT)[0]
+        return -self.sim.joint_position(self.body, BUTTON_JOINT)
 
     def button_top(self) -> np.ndarray:
         return self.rest_top - (0.0, 0.0, self.depression())
@@ -97,9 +71,13 @@ class PushButton(Task):
     def is_success(self) -> bool:
         return self.depression() > SUCCESS_DEPRESSION
 
-    def shaped_reward(self) -> float:
-        pressed = 10.0 * min(self.depression() - SUCCESS_DEPRESSION, 0.0)
-        return -distance(self.button_top(), self.tip()) + pressed
+    def reward_terms(self) -> dict[str, float]:
+        return {"tip_to_button": distance(self.button_top(), self.tip()),
+                "depression": self.depression()}  # fmt: skip
+
+    @staticmethod
+    def reward(tip_to_button: float, depression: float) -> float:
+        return -tip_to_button + 10.0 * min(depression - SUCCESS_DEPRESSION, 0.0)
 
     def info(self) -> dict:
         return {"button_depression": self.depression()}

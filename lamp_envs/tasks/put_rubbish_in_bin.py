@@ -21,7 +21,7 @@ import numpy as np
 
 from lamp_envs.sim import yaw_quaternion
 from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints, sample_where
-from lamp_envs.tasks.parts import Part, Rgba, box, compound_body
+from lamp_envs.tasks.parts import Part, Rgba, box
 
 RUBBISH_RADIUS = 0.025
 TOMATO_RADIUS = 0.02
@@ -67,12 +67,12 @@ class PutRubbishInBin(Task):
     def build(self) -> None:
         self.rubbish = self._ball(RUBBISH_RADIUS, (0.93, 0.93, 0.86, 1), mass=0.05)
         self.tomatoes = [self._ball(TOMATO_RADIUS, (0.85, 0.12, 0.08, 1), 0.08) for _ in range(2)]
-        self.bin = compound_body(self.sim, bin_parts((0.15, 0.3, 0.65, 1), (0.05, 0.08, 0.2, 1)))
+        self.bin = self.sim.create_compound(bin_parts((0.15, 0.3, 0.65, 1), (0.05, 0.08, 0.2, 1)))
         self.lifted = False
 
     def _ball(self, radius: float, rgba: Rgba, mass: float) -> int:
         body = self.sim.create_sphere(radius, (0, 0, radius), rgba, mass=mass)
-        self.sim.bullet.changeDynamics(body, -1, rollingFriction=0.002, spinningFriction=0.002)
+        self.sim.set_friction(body, rolling=0.002, spinning=0.002)
         return body
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -116,18 +116,33 @@ class PutRubbishInBin(Task):
     def is_success(self) -> bool:
         return self.in_bin()
 
-    def shaped_reward(self) -> float:
-        """RLBench's staged shaping; it also latches the lift stage (called every step)."""
-        if self.in_bin():
-            return 4.0
+    def reward_terms(self) -> dict[str, float]:
+        """RLBench's stages; reading them also latches the lift stage (read every step)."""
         rubbish = self.rubbish_position()
-        if not self.grasped(self.rubbish):
-            return float(np.exp(-distance(rubbish, self.tip())))
-        lift = float(np.exp(-distance(rubbish, self.lift_goal)))
-        self.lifted = self.lifted or lift > LIFT_LATCH
-        if not self.lifted:
-            return 1.0 + lift
-        return 2.0 + float(np.exp(-distance(rubbish, self.drop_point)))
+        terms = {"in_bin": float(self.in_bin()), "grasped": float(self.grasped(self.rubbish)),
+                 "tip_to_rubbish": distance(rubbish, self.tip()),
+                 "rubbish_to_lift": distance(rubbish, self.lift_goal),
+                 "rubbish_to_drop": distance(rubbish, self.drop_point)}  # fmt: skip
+        if not terms["in_bin"] and terms["grasped"]:
+            self.lifted = self.lifted or np.exp(-terms["rubbish_to_lift"]) > LIFT_LATCH
+        return {**terms, "lifted": float(self.lifted)}
+
+    @staticmethod
+    def reward(
+        in_bin: float,
+        grasped: float,
+        tip_to_rubbish: float,
+        rubbish_to_lift: float,
+        rubbish_to_drop: float,
+        lifted: float,
+    ) -> float:
+        if in_bin:
+            return 4.0
+        if not grasped:
+            return float(np.exp(-tip_to_rubbish))
+        if not lifted:
+            return 1.0 + float(np.exp(-rubbish_to_lift))
+        return 2.0 + float(np.exp(-rubbish_to_drop))
 
     def expert_plan(self) -> list[Waypoint]:
         return [

@@ -36,8 +36,12 @@ class ReachTarget(Task):
     def is_success(self) -> bool:
         return distance(self.tip(), self.goal) < SUCCESS_DISTANCE
 
-    def shaped_reward(self) -> float:
-        return -distance(self.tip(), self.goal)
+    def reward_terms(self) -> dict[str, float]:
+        return {"tip_to_target": distance(self.tip(), self.goal)}
+
+    @staticmethod
+    def reward(tip_to_target: float) -> float:
+        return -tip_to_target
 
     def expert_plan(self) -> list[Waypoint]:
         return [Waypoint(self.goal, gripper_open=True, tolerance=0.01, wait=3)]

@@ -15,7 +15,7 @@ import numpy as np
 
 from lamp_envs.sim import yaw_quaternion
 from lamp_envs.tasks.lifting import LiftOutTask
-from lamp_envs.tasks.parts import box, compound_body, cylinder, ring
+from lamp_envs.tasks.parts import box, cylinder, ring
 
 PAN_INNER = 0.075  # inner apothem of the 12-sided wall
 PAN_WALL = 0.006
@@ -53,13 +53,13 @@ class TakeLidOffSaucepan(LiftOutTask):
         parts.append(cylinder(outer, PAN_WALL, (0, 0, PAN_WALL / 2), ENAMEL))
         handle_half = (HANDLE_LENGTH / 2, 0.012, 0.006)
         parts.append(box(handle_half, (outer + HANDLE_LENGTH / 2, 0, PAN_HEIGHT - 0.012), BLACK))
-        self.pan = compound_body(self.sim, parts)
+        self.pan = self.sim.create_compound(parts)
         knob_z = LID_THICKNESS / 2 + KNOB_HEIGHT / 2
         lid = [
             cylinder(LID_RADIUS, LID_THICKNESS, (0, 0, 0), LID_GREY),
             cylinder(KNOB_RADIUS, KNOB_HEIGHT, (0, 0, knob_z), BLACK),
         ]
-        self.item = compound_body(self.sim, lid, mass=LID_MASS)
+        self.item = self.sim.create_compound(lid, mass=LID_MASS)
 
     def reset(self, rng: np.random.Generator) -> None:
         xy = rng.uniform((-0.12, -0.15), (0.08, 0.15))

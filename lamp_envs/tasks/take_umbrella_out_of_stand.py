@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from lamp_envs.tasks.lifting import LiftOutTask, side_yaw
-from lamp_envs.tasks.parts import Part, box, compound_body, cylinder, ring
+from lamp_envs.tasks.parts import Part, box, cylinder, ring
 
 STAND_INNER = 0.036  # inner half-width
 STAND_WALL = 0.006
@@ -70,8 +70,8 @@ class TakeUmbrellaOutOfStand(LiftOutTask):
         parts.append(
             box((floor_half, floor_half, STAND_FLOOR / 2), (0, 0, STAND_FLOOR / 2), STAND_GREEN)
         )
-        self.stand = compound_body(self.sim, parts, friction=0.3)
-        self.item = compound_body(self.sim, umbrella_parts(), mass=UMBRELLA_MASS)
+        self.stand = self.sim.create_compound(parts, friction=0.3)
+        self.item = self.sim.create_compound(umbrella_parts(), mass=UMBRELLA_MASS)
 
     def reset(self, rng: np.random.Generator) -> None:
         xy = rng.uniform((-0.15, -0.2), (0.12, 0.2))
@@ -79,7 +79,7 @@ class TakeUmbrellaOutOfStand(LiftOutTask):
         self.place_item((*xy, STAND_FLOOR + UMBRELLA_LENGTH / 2), side_yaw(rng))
 
     def lowest_point(self) -> float:
-        return float(self.sim.bullet.getAABB(self.item)[0][2])
+        return self.sim.lowest_point(self.item)
 
     def is_success(self) -> bool:
         return self.lowest_point() > STAND_HEIGHT + RIM_MARGIN
