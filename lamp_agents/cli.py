@@ -36,6 +36,17 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0 (a seed, a count that may be zero)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
 def device_name(text: str) -> str:
     """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
     import torch
@@ -149,7 +160,7 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     )
     parser.add_argument("--steps", type=positive_int, default=steps, help="env steps in all")
     parser.add_argument("--logdir", required=True, help="the run's folder")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, cuda:1, ...")
     parser.add_argument(
         "--reward-model",
@@ -204,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the preset's)",
     )  # fmt: skip
     exp.add_argument("--arms", nargs="+", help=f"among {', '.join(ARMS)} (default: the preset's)")
-    exp.add_argument("--seeds", nargs="+", type=int, help="(default: the preset's)")
+    exp.add_argument("--seeds", nargs="+", type=non_negative_int, help="(default: the preset's)")
     exp.add_argument(
         "--prompt-styles", nargs="+", type=int, default=[DEFAULT_PROMPT_STYLE],
         help="Figure 6: e.g. 1 2 6",
@@ -218,7 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="local weights of each non-builtin reward model",
     )  # fmt: skip
     exp.add_argument(
-        "--tune-instruction", type=int, default=0, metavar="N",
+        "--tune-instruction", type=non_negative_int, default=0, metavar="N",
         help="finetune on the best zero-shot of the task's first N instructions",
     )  # fmt: skip
     exp.add_argument("--logdir", help="(default: lamp_runs/PRESET)")
@@ -288,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     fin.add_argument("--instruction", help="condition on this (default: the task's first)")
     fin.add_argument(
         "--tune-instruction",
-        type=int,
+        type=non_negative_int,
         default=0,
         metavar="N",
         help="pick the best zero-shot of the task's first N instructions",

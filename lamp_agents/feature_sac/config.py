@@ -38,6 +38,33 @@ class FeatureSACConfig:
     novelty_hidden: tuple[int, ...] = (256, 256)
     alpha: float = 0.9  # r = alpha * r_novelty + (1 - alpha) * r_LAMP
 
+    def __post_init__(self) -> None:
+        """Refuse values SB3 would take and fail on much later (or silently misuse)."""
+        positive = ("lang_dim", "buffer_size", "batch_size", "train_freq", "gradient_steps",
+                    "n_envs", "max_episode_steps", "eval_episodes", "novelty_members")  # fmt: skip
+        for name in positive:
+            if not isinstance(getattr(self, name), int) or getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        for name in ("net_arch", "novelty_hidden"):
+            if not getattr(self, name) or min(getattr(self, name)) <= 0:
+                raise ValueError(f"{name} must be positive layer widths, got {getattr(self, name)}")
+        if self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}")
+        if self.batch_size > self.buffer_size:
+            raise ValueError(f"batch_size {self.batch_size} exceeds buffer_size {self.buffer_size}")
+        for name in ("gamma", "tau"):
+            if not 0.0 < getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+        if self.novelty not in NOVELTIES:
+            raise ValueError(f"novelty must be one of {NOVELTIES}, got {self.novelty!r}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
+        fixed = isinstance(self.ent_coef, int | float) and self.ent_coef > 0
+        if not fixed and not str(self.ent_coef).startswith("auto"):
+            raise ValueError(f"ent_coef must be positive or 'auto[_INIT]', got {self.ent_coef!r}")
+
     def sac_kwargs(self) -> dict[str, Any]:
         """The arguments of ``stable_baselines3.SAC`` these fields set, but the network sizes
         (:meth:`policy_kwargs`), which a loaded agent keeps."""

@@ -25,7 +25,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
-from lamp_agents.feature_sac.config import NOVELTIES, FeatureSACConfig, get_config
+from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
 from lamp_agents.files import replacing
@@ -175,16 +175,10 @@ def _learn(
 def _run_dir(
     logdir: str | Path, config: FeatureSACConfig, steps: int, **settings: Any
 ) -> Iterator[Path]:
-    """Check the settings, hold ``logdir`` (one process at a time) and save the settings with
+    """Check the step budget, hold ``logdir`` (one process at a time) and save the settings with
     the agent's config there."""
-    if config.novelty not in NOVELTIES:
-        raise ValueError(f"novelty must be one of {NOVELTIES}, got {config.novelty!r}")
-    if not 0.0 <= config.alpha <= 1.0:
-        raise ValueError(f"alpha must be in [0, 1], got {config.alpha}")
-    if steps <= 0:
+    if steps <= 0:  # the config checks its own fields
         raise ValueError(f"steps must be positive, got {steps}")
-    if config.max_episode_steps <= 0:
-        raise ValueError(f"max_episode_steps must be positive, got {config.max_episode_steps}")
     with hold_logdir(logdir) as logdir:
         if (logdir / MODEL_FILE).exists():
             raise FileExistsError(f"{logdir} already holds a finished run ({MODEL_FILE})")

@@ -214,6 +214,8 @@ def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
         ("--set", "no_such_field=1", "FeatureSACConfig has no field"),
         ("--agent", "dreamer", "invalid choice"),
         ("--reward-models", "r3m", "need --reward-checkpoint NAME=PATH"),
+        ("--seeds", "-1", "must be >= 0"),  # was gymnasium's traceback from a worker
+        ("--tune-instruction", "-3", "must be >= 0"),  # was accepted as 0
     ],
 )
 def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys):

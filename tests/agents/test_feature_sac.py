@@ -160,7 +160,17 @@ def test_bad_settings_are_refused_clearly(tmp_path):
     with pytest.raises(ValueError, match="not a lamp downstream task"):
         train.train_from_scratch("LampPretrain-v0", TINY, 10, tmp_path)
     with pytest.raises(ValueError, match="novelty must be one of"):
-        train.pretrain(get_config("tiny", novelty="icm"), 10, tmp_path)
+        get_config("tiny", novelty="icm")
+    for field, value, message in [
+        ("batch_size", 0, "batch_size must be a positive integer"),  # SB3 failed at update 1
+        ("batch_size", 10**7, "exceeds buffer_size"),
+        ("gamma", 1.5, r"gamma must be in \(0, 1\]"),  # was accepted
+        ("net_arch", (), "positive layer widths"),
+        ("ent_coef", "sometimes", "ent_coef must be positive"),
+        ("alpha", -0.1, r"alpha must be in \[0, 1\]"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            get_config("tiny", **{field: value})
 
 
 def test_a_tiny_pretrain_then_finetune_runs_through_the_cli(tmp_path, capsys):
@@ -198,6 +208,8 @@ def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
         (["--max-episode-steps", "-1"], "--max-episode-steps: must be positive, got -1"),
         (["--device", "nosuch"], "'nosuch' is not a torch device"),
         (["--device", "cuda:99"], "cuda:99: this machine has"),
+        (["--seed", "-1"], "--seed: must be >= 0, got -1"),  # was gymnasium's traceback
+        (["--set", "gamma=1.5"], "gamma must be in (0, 1]"),
     ]:
         with pytest.raises(SystemExit) as exit_info:
             main(["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path), *bad])
