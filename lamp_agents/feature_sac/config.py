@@ -37,6 +37,9 @@ class FeatureSACConfig:
     novelty_members: int = 5
     novelty_hidden: tuple[int, ...] = (256, 256)
     alpha: float = 0.9  # r = alpha * r_novelty + (1 - alpha) * r_LAMP
+    # Finetuning: the paper linear-probes the critics (bodies frozen under fresh heads); False
+    # trains the bodies too, from their pretrained weights (an ablation; heads are fresh both ways).
+    critic_probe: bool = True
 
     def __post_init__(self) -> None:
         """Refuse values SB3 would take and fail on much later (or silently misuse)."""

@@ -266,13 +266,15 @@ def choose_instruction(
     return max(returns, key=returns.__getitem__), returns
 
 
-def start_finetuning(agent: SAC) -> None:
+def start_finetuning(agent: SAC, critic_probe: bool = True) -> None:
     """The paper's finetuning protocol on a loaded SAC: the critics become linear probes —
     frozen bodies under fresh output layers (the pretraining's Q-values are of another reward,
     on another scale: measured, a VLM-only pretraining returns about -390 per episode where the
     task's shaped reward gives -4 to -20) — and the temperature restarts at SAC's initial 1.0
-    for the same reason. The actor keeps its pretrained weights and trains fully."""
-    linear_probe_critic(agent)
+    for the same reason. The actor keeps its pretrained weights and trains fully.
+    ``critic_probe=False`` leaves the bodies trainable (fresh heads all the same)."""
+    if critic_probe:
+        linear_probe_critic(agent)
     critic = agent.policy.critic
     with torch.no_grad():
         for q_net in critic.q_networks:
@@ -319,9 +321,9 @@ def finetune(
     instruction (the task's first, the one given, or the best of ``tune_instruction``).
 
     Actor and temperature train fully; the critics are linear-probed (bodies frozen, output
-    layers trained), as in the paper. The replay buffer starts empty. ``overrides`` replace
-    config fields (the networks' sizes stay the checkpoint's). The instruction is embedded by
-    the pretraining's language model.
+    layers trained), as in the paper, unless ``critic_probe=False``. The replay buffer starts
+    empty. ``overrides`` replace config fields (the networks' sizes stay the checkpoint's). The
+    instruction is embedded by the pretraining's language model.
     """
     _check_task(env_id)
     pretrained = Path(pretrained)
@@ -343,7 +345,7 @@ def finetune(
     ) as logdir:  # fmt: skip
         venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
         agent = SAC.load(pretrained / MODEL_FILE, env=venv, device=device, **config.sac_kwargs())
-        start_finetuning(agent)
+        start_finetuning(agent, config.critic_probe)
         agent.set_random_seed(seed)
         eval_venv = make_task_venv(
             env_id, config, models, EVAL_SEED_BASE, n_envs=1, instruction=instruction

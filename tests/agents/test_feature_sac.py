@@ -132,6 +132,9 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     assert saved["kind"] == "finetune" and saved["instruction"] == "push the red button"
     rows = (tmp_path / "ft" / "curve.csv").read_text().splitlines()
     assert rows[0].startswith("step,success_rate") and rows[-1].startswith("150,")
+    whole = train.finetune(tmp_path / "pre", "LampPushButton-v0", 150, tmp_path / "whole",
+                           eval_every=10_000, progress=False, critic_probe=False)  # fmt: skip
+    assert all(not torch.equal(a, b) for a, b in zip(bodies, critic_bodies(whole), strict=True))
 
 
 def test_disagreement_novelty_falls_where_the_ensemble_has_learned(encoder):
