@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
+from lamp_agents.experiment.driver import BACKENDS
 from lamp_agents.locks import LogdirInUse
 from lamp_envs import PRETRAIN_ENV_ID
 from lamp_rewards import DEFAULT_PROMPT_STYLE
@@ -101,6 +102,8 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
             logdir=args.logdir,
             workers=args.workers,
             progress=not args.no_progress,
+            backend=args.backend,
+            address=args.address,
         )
     except (ValueError, OSError) as error:  # OSError: a logdir that is a file, or unwritable
         parser.error(str(error))  # exits with status 2 and the message (valid names included)
@@ -234,6 +237,13 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     exp.add_argument("--logdir", help="(default: lamp_runs/PRESET)")
     exp.add_argument("--workers", type=int, default=2, help="worker processes (0: in-process)")
+    exp.add_argument(
+        "--backend", choices=BACKENDS, default="local",
+        help="local: a process pool of --workers; ray: Ray tasks (pip install -e '.[ray]')",
+    )  # fmt: skip
+    exp.add_argument(
+        "--address", help="ray: a running cluster's address (default: a local Ray of --workers)"
+    )
     exp.add_argument("--pretrain-steps", type=positive_int, help="override the preset's")
     exp.add_argument("--finetune-steps", type=positive_int, help="override the preset's")
     exp.add_argument("--eval-every", type=positive_int, help="override the preset's")

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -31,23 +32,20 @@ from lamp_agents.experiment.grid import (
 )
 from lamp_agents.experiment.runners import make_runner
 from lamp_agents.experiment.storage import (
-    DONE_COLUMNS,
-    DONE_FILE,
-    RESULT_COLUMNS,
-    RESULTS_FILE,
-    append_rows,
     claim_config,
     drop_unfinished_rows,
     finished_runs,
     hold_worker_lock,
     own_logdir,
     read_rows,
+    record_run,
 )
 from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended
 STEPS_FILE = ".steps"  # a job's env steps so far, for the driver's progress bar
 REPORT_EVERY = 64  # env steps a job batches before it reports them
+BACKENDS = ("local", "ray")
 
 
 @dataclass(frozen=True)
@@ -73,6 +71,11 @@ def pretrain_folder(logdir: Path, job: Pretraining) -> Path:
 
 def run_folder(logdir: Path, run: Run) -> Path:
     return logdir / "runs" / run.name
+
+
+def _steps_file(logdir: Path, what: Pretraining | Run) -> Path:
+    folder = run_folder(logdir, what) if isinstance(what, Run) else pretrain_folder(logdir, what)
+    return folder / STEPS_FILE
 
 
 def is_pretrained(logdir: Path, job: Pretraining) -> bool:
@@ -149,9 +152,8 @@ def train_run(
     if not curve:
         raise RuntimeError(f"run {run.name} left no evaluations in {folder / 'curve.csv'}")
     who = {"arm": run.label, "task": run.task, "seed": run.seed}
-    append_rows(logdir / RESULTS_FILE, RESULT_COLUMNS, [{**who, **row} for row in curve])
-    done = {**who, "steps": curve[-1]["step"], "seconds": round(time.monotonic() - start, 1)}
-    append_rows(logdir / DONE_FILE, DONE_COLUMNS, [done])
+    done = {"steps": curve[-1]["step"], "seconds": round(time.monotonic() - start, 1)}
+    record_run(logdir, who, curve, done)
     return run
 
 
@@ -163,14 +165,19 @@ def _exit_with_driver(driver: int, lock: Any) -> None:
     os._exit(1)
 
 
-def _init_worker(logdir: Path, driver: int) -> None:
+def worker_setup() -> None:
+    """What a worker process (local or Ray) sets before its first job."""
     import torch
     from transformers.utils import logging as transformers_logging
 
-    if os.getppid() != driver:  # orphaned before it even started
-        os._exit(1)
     torch.set_num_threads(1)  # small networks on shared cores
     transformers_logging.disable_progress_bar()  # its "Loading weights" bar garbles ours
+
+
+def _init_worker(logdir: Path, driver: int) -> None:
+    if os.getppid() != driver:  # orphaned before it even started
+        os._exit(1)
+    worker_setup()
     lock = hold_worker_lock(logdir)
     threading.Thread(target=_exit_with_driver, args=(driver, lock), daemon=True).start()
 
@@ -189,10 +196,16 @@ def run_experiment(
     logdir: str | os.PathLike | None = None,
     workers: int = 2,
     progress: bool = True,
+    backend: str = "local",
+    address: str | None = None,
 ) -> list[Run]:
     """Run every unfinished run of the grid (the preset's unless given); returns those done in
-    this call. ``workers=0`` runs everything in this process (debugging)."""
+    this call. ``workers=0`` runs everything in this process (debugging). ``backend="ray"``
+    makes each pretraining and run a Ray task (:mod:`lamp_agents.experiment.ray_backend`): on
+    the cluster at ``address``, or on a local Ray instance of ``workers`` CPUs."""
     config.check()
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
     grid = make_grid(
         config.arms if arms is None else arms,
         config.tasks if tasks is None else tasks,
@@ -246,7 +259,14 @@ def run_experiment(
 
         ready = [r for r in todo if r.pretraining not in waiting]
         try:
-            if workers <= 0:
+            if backend == "ray":
+                from lamp_agents.experiment.ray_backend import run_on_ray
+
+                run_on_ray(
+                    spec, logdir, waiting, ready, bar, on_done, partial(_steps_file, logdir),
+                    address=address, num_cpus=max(workers, 1),
+                )  # fmt: skip
+            elif workers <= 0:
                 for job in waiting:
                     pretrain_job(spec, job, logdir, bar.update)
                 for run in todo:
@@ -277,12 +297,9 @@ def _run_in_workers(
         counted: list[Path] = []  # the step files of the jobs started in this call
 
         def submit(what: Pretraining | Run) -> None:
-            if isinstance(what, Run):
-                pending[pool.submit(train_run, spec, what, logdir)] = what
-                counted.append(run_folder(logdir, what) / STEPS_FILE)
-            else:
-                pending[pool.submit(pretrain_job, spec, what, logdir)] = what
-                counted.append(pretrain_folder(logdir, what) / STEPS_FILE)
+            job = train_run if isinstance(what, Run) else pretrain_job
+            pending[pool.submit(job, spec, what, logdir)] = what
+            counted.append(_steps_file(logdir, what))
 
         for job in waiting:
             submit(job)
@@ -302,4 +319,13 @@ def _run_in_workers(
         bar.update(sum(StepFile.read(path) for path in counted) - bar.n)
 
 
-__all__ = ["AgentSpec", "pretrain_folder", "run_experiment", "run_folder"]
+__all__ = [
+    "BACKENDS",
+    "AgentSpec",
+    "pretrain_folder",
+    "pretrain_job",
+    "run_experiment",
+    "run_folder",
+    "train_run",
+    "worker_setup",
+]

@@ -18,7 +18,7 @@ import csv
 import fcntl
 import json
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
@@ -28,7 +28,7 @@ from lamp_agents.locks import lock
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
 RESULTS_FILE, DONE_FILE, CONFIG_FILE = "results.csv", "runs_done.csv", "config.json"
-DRIVER_LOCK, WORKER_LOCK = ".driver.lock", ".workers.lock"
+DRIVER_LOCK, WORKER_LOCK, RECORD_LOCK = ".driver.lock", ".workers.lock", ".record.lock"
 
 
 def append_rows(path: Path, columns: Sequence[str], rows: Sequence[dict[str, Any]]) -> None:
@@ -65,18 +65,41 @@ def finished_runs(logdir: Path) -> set[tuple[str, str, int]]:
 def drop_unfinished_rows(logdir: Path) -> int:
     """Remove the rows of runs not marked done; returns how many were dropped. The file is
     rewritten atomically, so a kill here loses nothing."""
+    done = finished_runs(logdir)
+    return _rewrite_results(logdir, lambda row: row_key(row) in done)
+
+
+def record_run(
+    logdir: Path, who: dict[str, Any], curve: Sequence[dict[str, Any]], done: dict[str, Any]
+) -> bool:
+    """Append a finished run's evaluation rows and its done mark, once: under one lock, a run
+    already marked done is not recorded again (an attempt retried after its node was thought
+    lost may finish twice) and stray rows of an earlier unmarked attempt are dropped first.
+    Returns whether the run was recorded by this call."""
+    with open(logdir / RECORD_LOCK, "a") as guard:
+        fcntl.flock(guard, fcntl.LOCK_EX)
+        key = row_key({k: str(v) for k, v in who.items()})
+        if key in finished_runs(logdir):
+            return False
+        _rewrite_results(logdir, lambda row: row_key(row) != key)
+        append_rows(logdir / RESULTS_FILE, RESULT_COLUMNS, [{**who, **row} for row in curve])
+        append_rows(logdir / DONE_FILE, DONE_COLUMNS, [{**who, **done}])
+        return True
+
+
+def _rewrite_results(logdir: Path, keep: Callable[[dict[str, str]], bool]) -> int:
+    """Keep only the result rows ``keep`` accepts (atomically); returns how many were dropped."""
     path = logdir / RESULTS_FILE
     rows = read_rows(path)
-    done = finished_runs(logdir)
-    keep = [row for row in rows if row_key(row) in done]
-    if len(keep) < len(rows):
+    kept = [row for row in rows if keep(row)]
+    if len(kept) < len(rows):
         tmp = path.with_suffix(".csv.tmp")
         with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=RESULT_COLUMNS)
             writer.writeheader()
-            writer.writerows(keep)
+            writer.writerows(kept)
         os.replace(tmp, path)
-    return len(rows) - len(keep)
+    return len(rows) - len(kept)
 
 
 def claim_config(logdir: Path, settings: dict[str, Any]) -> None:
@@ -123,6 +146,7 @@ __all__ = [
     "drop_unfinished_rows",
     "finished_runs",
     "hold_worker_lock",
+    "record_run",
     "own_logdir",
     "read_rows",
 ]

@@ -1,0 +1,81 @@
+"""``lamp experiment --backend ray`` on a local Ray instance: the tiny grid lands as with the
+local backend."""
+
+import json
+import threading
+import time
+
+import pytest
+
+from lamp_agents.cli import main
+from tests.agents.test_experiment import ARGS, RUNS, TASK, assert_one_curve_per_run, rows
+
+pytest.importorskip("ray")
+
+
+def summary_shape(logdir):
+    summary = json.loads((logdir / "summary.json").read_text())
+    runs = {(r["arm"], r["task"], str(r["seed"])) for r in summary["runs"]}
+    return runs, set(summary), {arm: set(v) for arm, v in summary["arms"].items()}
+
+
+def test_the_tiny_grid_on_ray_gives_the_local_backends_files(tmp_path, capsys):
+    ray_dir, local_dir = tmp_path / "ray", tmp_path / "local"
+    assert main([*ARGS, "--backend", "ray", "--logdir", str(ray_dir)]) == 0
+    assert main([*ARGS, "--logdir", str(local_dir)]) == 0
+    assert_one_curve_per_run(ray_dir)
+    assert summary_shape(ray_dir) == summary_shape(local_dir)
+    assert summary_shape(ray_dir)[0] == RUNS
+    for name in ("finetune_curves.png", "sample_efficiency.png", "pretrain_curves.png"):
+        assert (ray_dir / name).stat().st_size > 10_000
+    done = rows(ray_dir / "runs_done.csv")
+    assert main([*ARGS, "--backend", "ray", "--logdir", str(ray_dir)]) == 0  # all done: skipped
+    assert rows(ray_dir / "runs_done.csv") == done
+    assert "0 run(s) finished in this call" in capsys.readouterr().out
+
+
+def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
+    import ray
+    from ray.cluster_utils import Cluster
+
+    from lamp_agents.experiment import get_preset, run_experiment
+    from lamp_agents.experiment.driver import STEPS_FILE
+
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 0, "_system_config": {"worker_niceness": 0}},
+    )
+    doomed = cluster.add_node(num_cpus=1)
+    cluster.add_node(num_cpus=1)
+    ray.init(address=cluster.address)
+    logdir, errors = tmp_path / "grid", []
+    # units long enough (tens of seconds) to be caught running
+    longer = get_preset("tiny", pretrain_steps=400, finetune_steps=400, eval_every=200)
+
+    def drive():
+        try:
+            run_experiment(longer, arms=["scratch", "lamp"], tasks=[TASK], seeds=[0],
+                           logdir=logdir, backend="ray", progress=False)  # fmt: skip
+        except Exception as error:  # noqa: BLE001  (reported by the assertion below)
+            errors.append(error)
+
+    driver = threading.Thread(target=drive)
+    driver.start()
+    try:
+        # Both nodes busy (the scratch run and the lamp pretraining have begun, neither has
+        # ended): removing one kills a unit, which Ray must run again on the other.
+        deadline = time.monotonic() + 300
+        def started() -> list:
+            return [p for p in logdir.glob("*/*/" + STEPS_FILE) if p.read_text() not in ("", "0")]
+
+        while len(started()) < 2 and driver.is_alive():
+            assert time.monotonic() < deadline, "the units never started"
+            time.sleep(0.2)
+        assert not (logdir / "runs_done.csv").exists() and not list(logdir.glob("pretrain/*/DONE"))
+        cluster.remove_node(doomed)  # it held one of the two running units (1 CPU each)
+        driver.join(timeout=600)
+        assert not driver.is_alive() and not errors, errors
+        assert_one_curve_per_run(logdir)
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
