@@ -1,7 +1,10 @@
-"""``lamp experiment --backend ray`` on a local Ray instance: the tiny grid lands as with the
-local backend."""
+"""``lamp experiment --backend ray``: the tiny grid lands as with the local backend, a lost node's
+unit is retried, a killed driver resumes."""
 
 import json
+import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -79,3 +82,23 @@ def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
     finally:
         ray.shutdown()
         cluster.shutdown()
+
+
+def test_a_killed_ray_driver_resumes_with_every_run_once(tmp_path):
+    logdir = tmp_path / "grid"
+    command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, "--backend", "ray",
+               "--logdir", str(logdir)]  # fmt: skip
+    first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not rows(logdir / "runs_done.csv"):
+        assert first.poll() is None, "the experiment ended before its first run was recorded"
+        assert time.monotonic() < deadline, "no run finished in time"
+        time.sleep(0.05)
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    done = rows(logdir / "runs_done.csv")
+    assert 1 <= len(done) < len(RUNS)
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    assert f"{len(RUNS) - len(done)} run(s) finished in this call" in rerun.stdout
+    assert_one_curve_per_run(logdir)
