@@ -236,7 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="finetune on the best zero-shot of the task's first N instructions",
     )  # fmt: skip
     exp.add_argument("--logdir", help="(default: lamp_runs/PRESET)")
-    exp.add_argument("--workers", type=int, default=2, help="worker processes (0: in-process)")
+    exp.add_argument(
+        "--workers", type=int, default=2,
+        help="worker processes (0: in-process); with --backend ray, a local Ray's CPUs",
+    )  # fmt: skip
     exp.add_argument(
         "--backend", choices=BACKENDS, default="local",
         help="local: a process pool of --workers; ray: Ray tasks (pip install -e '.[ray]')",
