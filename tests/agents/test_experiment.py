@@ -73,6 +73,17 @@ def alive(pid: int) -> bool:
         return False
 
 
+def launch_until_a_run_is_done(command: list[str], logdir: Path, timeout: float):
+    """Start ``command`` and return its still running process once a run is marked done."""
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout
+    while not rows(logdir / "runs_done.csv"):
+        assert process.poll() is None, "the experiment ended before its first run was recorded"
+        assert time.monotonic() < deadline, "no run finished in time"
+        time.sleep(0.05)
+    return process
+
+
 @dataclass
 class Killed:
     """What the killed first launch left behind, and the rerun's output."""
@@ -90,12 +101,7 @@ def killed(tmp_path_factory) -> Killed:
     """Launch the experiment, SIGKILL it once a run is done, rerun the same command to the end."""
     logdir = tmp_path_factory.mktemp("experiment")
     command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, "--logdir", str(logdir)]
-    first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 180
-    while not rows(logdir / "runs_done.csv"):
-        assert first.poll() is None, "the experiment ended before its first run was recorded"
-        assert time.monotonic() < deadline, "no run finished in time"
-        time.sleep(0.05)
+    first = launch_until_a_run_is_done(command, logdir, timeout=180)
     workers = children(first.pid)
     first.send_signal(signal.SIGKILL)
     first.wait()

@@ -11,7 +11,14 @@ import time
 import pytest
 
 from lamp_agents.cli import main
-from tests.agents.test_experiment import ARGS, RUNS, TASK, assert_one_curve_per_run, rows
+from tests.agents.test_experiment import (
+    ARGS,
+    RUNS,
+    TASK,
+    assert_one_curve_per_run,
+    launch_until_a_run_is_done,
+    rows,
+)
 
 pytest.importorskip("ray")
 
@@ -88,12 +95,7 @@ def test_a_killed_ray_driver_resumes_with_every_run_once(tmp_path):
     logdir = tmp_path / "grid"
     command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, "--backend", "ray",
                "--logdir", str(logdir)]  # fmt: skip
-    first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 300
-    while not rows(logdir / "runs_done.csv"):
-        assert first.poll() is None, "the experiment ended before its first run was recorded"
-        assert time.monotonic() < deadline, "no run finished in time"
-        time.sleep(0.05)
+    first = launch_until_a_run_is_done(command, logdir, timeout=300)
     first.send_signal(signal.SIGKILL)
     first.wait()
     done = rows(logdir / "runs_done.csv")
