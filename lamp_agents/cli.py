@@ -50,19 +50,12 @@ def non_negative_int(text: str) -> int:
 
 def device_name(text: str) -> str:
     """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
-    import torch
+    from lamp_agents.devices import check_device
 
     try:
-        device = torch.device(text)
-    except RuntimeError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not a torch device (cpu, cuda, cuda:1, ...)"
-        ) from None
-    if device.type == "cuda":
-        count = torch.cuda.device_count()
-        if count == 0 or (device.index or 0) >= count:
-            raise argparse.ArgumentTypeError(f"{text}: this machine has {count} CUDA device(s)")
-    return text
+        return check_device(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _named_paths(pairs: Sequence[str]) -> dict[str, str]:
@@ -104,6 +97,7 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
             progress=not args.no_progress,
             backend=args.backend,
             address=args.address,
+            device=args.device,
         )
     except (ValueError, OSError) as error:  # OSError: a logdir that is a file, or unwritable
         parser.error(str(error))  # exits with status 2 and the message (valid names included)
@@ -247,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument(
         "--address", help="ray: a running cluster's address (default: a local Ray of --workers)"
     )
+    exp.add_argument(
+        "--device", default="cpu",
+        help="every run's torch device: cpu, cuda, cuda:1 (ray: cuda, one GPU per unit)",
+    )  # fmt: skip
     exp.add_argument("--pretrain-steps", type=positive_int, help="override the preset's")
     exp.add_argument("--finetune-steps", type=positive_int, help="override the preset's")
     exp.add_argument("--eval-every", type=positive_int, help="override the preset's")

@@ -22,6 +22,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from lamp_agents.devices import check_device, is_cuda
 from lamp_agents.experiment.grid import (
     DEFAULT_REWARD_MODEL,
     ExperimentConfig,
@@ -57,11 +58,13 @@ class AgentSpec:
     overrides: dict[str, Any] = field(default_factory=dict)
     reward_checkpoints: dict[str, str] = field(default_factory=dict)
     tune_instruction: int = 0
+    device: str = "cpu"
 
     def runner(self) -> Any:
         return make_runner(
             self.name, self.config, overrides=self.overrides,
             reward_checkpoints=self.reward_checkpoints, tune_instruction=self.tune_instruction,
+            device=self.device,
         )  # fmt: skip
 
 
@@ -198,14 +201,20 @@ def run_experiment(
     progress: bool = True,
     backend: str = "local",
     address: str | None = None,
+    device: str = "cpu",
 ) -> list[Run]:
     """Run every unfinished run of the grid (the preset's unless given); returns those done in
     this call. ``workers=0`` runs everything in this process (debugging). ``backend="ray"``
     makes each pretraining and run a Ray task (:mod:`lamp_agents.experiment.ray_backend`): on
-    the cluster at ``address``, or on a local Ray instance of ``workers`` CPUs."""
+    the cluster at ``address``, or on a local Ray instance of ``workers`` CPUs. ``device``
+    holds every run's networks; with Ray, ``cuda`` makes each unit ask for one GPU, which Ray
+    assigns (so a cluster's driver needs none)."""
     config.check()
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    if backend == "ray" and is_cuda(device) and device != "cuda":
+        raise ValueError(f"with --backend ray give --device cuda (Ray picks the GPU), not {device}")
+    check_device(device, on_this_machine=backend == "local" or address is None)
     grid = make_grid(
         config.arms if arms is None else arms,
         config.tasks if tasks is None else tasks,
@@ -218,7 +227,9 @@ def run_experiment(
     missing = [m for m in missing if m not in checkpoints]
     if missing:
         raise ValueError(f"reward models {missing} need --reward-checkpoint NAME=PATH")
-    spec = AgentSpec(agent, config, dict(agent_overrides or {}), checkpoints, tune_instruction)
+    spec = AgentSpec(
+        agent, config, dict(agent_overrides or {}), checkpoints, tune_instruction, device
+    )
     spec.runner()  # a bad agent or config field fails here, before anything is written
     logdir = default_logdir(config.name) if logdir is None else Path(logdir)
     if logdir.exists() and not logdir.is_dir():
@@ -229,6 +240,7 @@ def run_experiment(
         "agent": agent,
         "agent_overrides": spec.overrides,
         "tune_instruction": tune_instruction,
+        "device": device,
     }
     with own_logdir(logdir):
         claim_config(logdir, settings)

@@ -3,8 +3,8 @@
 Ray core tasks rather than Ray Tune: the grid is not a search but a fixed set of units with
 dependencies (every finetuning needs its pretraining), which core tasks express directly: a
 run's task takes its pretraining's ``ObjectRef`` as an argument, so Ray starts it once that
-pretraining has returned, on whichever node has a free CPU (experiments run on CPUs: each task
-asks for one).
+pretraining has returned, on whichever node has a free CPU (each task asks for one, and for one
+GPU when the experiment's device is ``cuda``: Ray then sets the task's visible GPU).
 
 Each task writes into the experiment's logdir, as the local workers do (on a cluster the logdir
 must be on storage every node mounts at the same path); a run's rows land through
@@ -22,6 +22,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from lamp_agents.devices import is_cuda
 from lamp_agents.experiment.driver import StepFile, pretrain_job, train_run, worker_setup
 from lamp_agents.experiment.grid import Pretraining, Run
 
@@ -50,6 +51,19 @@ def _train_task(spec: Any, run: Run, logdir: str, pretrained: Pretraining | None
     return train_run(spec, run, Path(logdir))
 
 
+def unit_resources(device: str, cluster: dict[str, float]) -> dict[str, float]:
+    """What each unit asks Ray for: one CPU, and one GPU on a CUDA device; a ValueError when the
+    cluster has no GPU for it (Ray would wait for one forever)."""
+    if not is_cuda(device):
+        return {"num_cpus": 1}
+    if cluster.get("GPU", 0) < 1:
+        raise ValueError(
+            "--device cuda but the Ray cluster has no GPU (start its nodes on GPU machines, or "
+            "give ray start --num-gpus N)"
+        )
+    return {"num_cpus": 1, "num_gpus": 1}
+
+
 def run_on_ray(
     spec: Any,
     logdir: Path,
@@ -74,8 +88,9 @@ def run_on_ray(
         # instance's runs were starved (20x slower here); the runs are this process's point.
         ray.init(num_cpus=num_cpus, include_dashboard=False, _system_config={"worker_niceness": 0})
     try:
-        pretrain = ray.remote(num_cpus=1, max_retries=max_retries)(_pretrain_task)
-        train = ray.remote(num_cpus=1, max_retries=max_retries)(_train_task)
+        resources = unit_resources(spec.device, ray.cluster_resources())
+        pretrain = ray.remote(**resources, max_retries=max_retries)(_pretrain_task)
+        train = ray.remote(**resources, max_retries=max_retries)(_train_task)
         pending: dict[Any, Pretraining | Run] = {}
         for job, runs in waiting.items():
             done = pretrain.remote(spec, job, str(logdir))
@@ -108,4 +123,4 @@ def run_on_ray(
             ray.shutdown()
 
 
-__all__ = ["MAX_RETRIES", "run_on_ray"]
+__all__ = ["MAX_RETRIES", "run_on_ray", "unit_resources"]

@@ -30,7 +30,8 @@ class AgentRunner(Protocol):
 
 class _Runner:
     """What the runners share: the experiment's budget, the agent's config (its preset, the
-    budget's episode length and evaluation size, the user's ``--set``), the reward models."""
+    budget's episode length and evaluation size, the user's ``--set``), the reward models and
+    the torch device every network of a run lives on."""
 
     def __init__(
         self,
@@ -38,8 +39,9 @@ class _Runner:
         overrides: dict[str, Any],
         reward_checkpoints: dict[str, str],
         tune_instruction: int = 0,
+        device: str = "cpu",
     ) -> None:
-        self.config, self.tune_instruction = config, tune_instruction
+        self.config, self.tune_instruction, self.device = config, tune_instruction, device
         self.reward_checkpoints = reward_checkpoints
         budget = {"max_episode_steps": config.max_episode_steps}
         budget |= {"eval_every": config.eval_every, "eval_episodes": config.eval_episodes}
@@ -58,7 +60,7 @@ class _Runner:
     def _model(self, name: str = "builtin") -> Any:
         from lamp_rewards import load_reward_model
 
-        return load_reward_model(name, self.reward_checkpoints.get(name), device="cpu")
+        return load_reward_model(name, self.reward_checkpoints.get(name), device=self.device)
 
 
 class FeatureSACRunner(_Runner):
@@ -95,6 +97,7 @@ class FeatureSACRunner(_Runner):
             reward_model=job.reward_model,
             reward_checkpoint=self.reward_checkpoints.get(job.reward_model),
             eval_every=self.config.eval_every,
+            device=self.device,
             progress=False,
             callbacks=self._callbacks(report),
         )
@@ -105,6 +108,7 @@ class FeatureSACRunner(_Runner):
         common = {
             "seed": run.seed,
             "eval_every": self.config.eval_every,
+            "device": self.device,
             "progress": False,
             "callbacks": self._callbacks(report),
         }
@@ -142,7 +146,8 @@ class PPORunner(_Runner):
         pretrain(
             self.agent, arm.alpha, arm.novelty, self.config.pretrain_steps, folder,
             self._model(job.reward_model), seed=job.seed, prompt_style=job.prompt_style,
-            eval_every=self.config.eval_every, callbacks=[StepReporter(report)],
+            eval_every=self.config.eval_every, device=self.device,
+            callbacks=[StepReporter(report)],
         )  # fmt: skip
 
     def train(self, run: Run, pretrained: Path | None, folder: Path, report: Report) -> None:
@@ -152,7 +157,8 @@ class PPORunner(_Runner):
         model = self._model(run.pretraining.reward_model if run.pretraining else "builtin")
         train(
             run.task, self.agent, self.config.finetune_steps, folder, model, pretrained,
-            seed=run.seed, eval_every=self.config.eval_every, callbacks=[StepReporter(report)],
+            seed=run.seed, eval_every=self.config.eval_every, device=self.device,
+            callbacks=[StepReporter(report)],
         )  # fmt: skip
 
 
@@ -193,7 +199,7 @@ class MWMRunner(_Runner):
             replace(self.agent, exploration=exploration, alpha=arm.alpha), folder,
             steps=self.config.pretrain_steps, seed=job.seed,
             reward_model=self._model(job.reward_model), prompt_style=job.prompt_style,
-            max_episode_steps=self.config.max_episode_steps, progress=False,
+            max_episode_steps=self.config.max_episode_steps, device=self.device, progress=False,
         )  # fmt: skip
         report(result.env_steps)
         self._write_curve(folder)
@@ -205,6 +211,7 @@ class MWMRunner(_Runner):
             "steps": self.config.finetune_steps,
             "seed": run.seed,
             "max_episode_steps": self.config.max_episode_steps,
+            "device": self.device,
             "progress": False,
         }
         if pretrained is None:

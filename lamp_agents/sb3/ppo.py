@@ -91,7 +91,7 @@ def _task_venv(env_id: str, config: PPOConfig, model: RewardModel, seed: int) ->
 def pretrain(
     config: PPOConfig, alpha: float, novelty: str, steps: int, folder: Path, model: RewardModel,
     seed: int = 0, prompt_style: int = DEFAULT_PROMPT_STYLE, eval_every: int = 5_000,
-    callbacks: Sequence[BaseCallback] = (),
+    device: str = "cpu", callbacks: Sequence[BaseCallback] = (),
 ) -> PPO:  # fmt: skip
     """PPO on ``alpha * r_RND + (1 - alpha) * r_LAMP``; evaluations log the pretraining env's
     reach-and-grasp return on unseen scenes."""
@@ -108,7 +108,7 @@ def pretrain(
     )  # fmt: skip
     eval_venv = LanguageRewardVecWrapper(eval_venv, model, prompt_style=prompt_style, seed=seed)
     agent = PPO(
-        "MultiInputPolicy", venv, seed=seed, device="cpu",
+        "MultiInputPolicy", venv, seed=seed, device=device,
         policy_kwargs={"share_features_extractor": False}, **config.ppo_kwargs(),
     )  # fmt: skip
     return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
@@ -117,7 +117,7 @@ def pretrain(
 def train(
     env_id: str, config: PPOConfig, steps: int, folder: Path, model: RewardModel,
     pretrained: Path | None = None, seed: int = 0, eval_every: int = 5_000,
-    callbacks: Sequence[BaseCallback] = (),
+    device: str = "cpu", callbacks: Sequence[BaseCallback] = (),
 ) -> PPO:  # fmt: skip
     """From scratch (every part trained), or finetuning ``pretrained`` (its ``model.zip``) with
     the critic's body frozen, conditioned on the task's first instruction."""
@@ -125,14 +125,14 @@ def train(
     if pretrained is None:
         agent = PPO(
             "MultiInputPolicy", _task_venv(env_id, config, model, seed), seed=seed,
-            device="cpu", policy_kwargs={"share_features_extractor": False},
+            device=device, policy_kwargs={"share_features_extractor": False},
             **config.ppo_kwargs(),
         )  # fmt: skip
         return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
     curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
     agent = finetune(
         pretrained / MODEL_FILE, env_id, total_timesteps=steps, probe_critic=True,
-        seed=seed, model=model, env_kwargs=config.env_kwargs(),
+        seed=seed, model=model, env_kwargs=config.env_kwargs(), device=device,
         callback=CallbackList([curve, *callbacks]), **config.ppo_kwargs(),
     )  # fmt: skip
     with replacing(folder / MODEL_FILE) as tmp:

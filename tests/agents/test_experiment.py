@@ -222,6 +222,8 @@ def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
         ("--reward-models", "r3m", "need --reward-checkpoint NAME=PATH"),
         ("--seeds", "-1", "must be >= 0"),  # was gymnasium's traceback from a worker
         ("--tune-instruction", "-3", "must be >= 0"),  # was accepted as 0
+        ("--device", "gpu0", "not a torch device"),
+        ("--device", "cuda:15", "CUDA device(s)"),  # not on this machine: refused up front
     ],
 )
 def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys):
@@ -242,7 +244,8 @@ def test_the_same_grid_runs_on_the_other_agents(agent, arm, tmp_path, capsys):
     assert "2 run(s) finished" in capsys.readouterr().out
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert set(summary["arms"]) == {"scratch", arm}
-    assert json.loads((tmp_path / "config.json").read_text())["agent"] == agent
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert (saved["agent"], saved["device"]) == (agent, "cpu")
     steps = sorted(int(r["step"]) for r in rows(tmp_path / "results.csv") if r["arm"] == arm)
     assert steps and steps[-1] >= 60
     assert (tmp_path / "pretrain_curves.png").exists()

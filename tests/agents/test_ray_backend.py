@@ -11,6 +11,7 @@ import time
 import pytest
 
 from lamp_agents.cli import main
+from lamp_agents.experiment.ray_backend import unit_resources
 from tests.agents.test_experiment import (
     ARGS,
     RUNS,
@@ -42,6 +43,18 @@ def test_the_tiny_grid_on_ray_gives_the_local_backends_files(tmp_path, capsys):
     assert main([*ARGS, "--backend", "ray", "--logdir", str(ray_dir)]) == 0  # all done: skipped
     assert rows(ray_dir / "runs_done.csv") == done
     assert "0 run(s) finished in this call" in capsys.readouterr().out
+
+
+def test_a_cuda_experiment_asks_ray_for_one_gpu_per_unit_and_refuses_a_cluster_without(
+    tmp_path, capsys
+):
+    assert unit_resources("cpu", {"CPU": 2.0}) == {"num_cpus": 1}
+    assert unit_resources("cuda", {"CPU": 8.0, "GPU": 2.0}) == {"num_cpus": 1, "num_gpus": 1}
+    with pytest.raises(ValueError, match="the Ray cluster has no GPU"):
+        unit_resources("cuda", {"CPU": 8.0})
+    with pytest.raises(SystemExit):  # Ray assigns the GPU: a fixed index would be wrong there
+        main([*ARGS, "--backend", "ray", "--device", "cuda:1", "--logdir", str(tmp_path)])
+    assert "give --device cuda (Ray picks the GPU)" in capsys.readouterr().err
 
 
 def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
