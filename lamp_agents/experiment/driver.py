@@ -230,7 +230,8 @@ def run_experiment(
     spec = AgentSpec(
         agent, config, dict(agent_overrides or {}), checkpoints, tune_instruction, device
     )
-    spec.runner()  # a bad agent or config field fails here, before anything is written
+    # A bad agent, config field or arm fails here, before anything is written.
+    spec.runner().check_arms(sorted({run.arm for run in grid}))
     logdir = default_logdir(config.name) if logdir is None else Path(logdir)
     if logdir.exists() and not logdir.is_dir():
         raise ValueError(f"logdir {logdir} is a file, not a folder")

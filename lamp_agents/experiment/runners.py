@@ -27,6 +27,9 @@ class AgentRunner(Protocol):
 
     def train(self, run: Run, pretrained: Path | None, folder: Path, report: Report) -> None: ...
 
+    def check_arms(self, arms: Sequence[str]) -> None:
+        """A ValueError for an arm this agent cannot run, before anything starts."""
+
 
 class _Runner:
     """What the runners share: the experiment's budget, the agent's config (its preset, the
@@ -56,6 +59,9 @@ class _Runner:
 
     def _agent_config(self, preset: str, values: dict[str, Any]) -> Any:
         raise NotImplementedError
+
+    def check_arms(self, arms: Sequence[str]) -> None:
+        """Every arm runs on every agent unless the agent says otherwise."""
 
     def _model(self, name: str = "builtin") -> Any:
         from lamp_rewards import load_reward_model
@@ -122,8 +128,13 @@ class FeatureSACRunner(_Runner):
 
 
 class PPORunner(_Runner):
-    """SB3 PPO on pixels (:mod:`lamp_agents.sb3.ppo`): RND is its only novelty, so the
+    """SB3 PPO on pixels (:mod:`lamp_agents.sb3.ppo`): RND is its only novelty, so it is the
+    novelty of every arm that has one (``lamp`` is 0.9 x RND + 0.1 x VLM here) and the
     ``p2e`` arm is refused."""
+
+    def check_arms(self, arms: Sequence[str]) -> None:
+        if "p2e" in arms:
+            raise ValueError("--agent ppo has no Plan2Explore: use the rnd arm for novelty only")
 
     @staticmethod
     def config_class() -> type:
@@ -142,9 +153,8 @@ class PPORunner(_Runner):
         from lamp_agents.sb3.evaluation import StepReporter
         from lamp_agents.sb3.ppo import pretrain
 
-        arm = ARMS[job.arm]
         pretrain(
-            self.agent, arm.alpha, arm.novelty, self.config.pretrain_steps, folder,
+            self.agent, ARMS[job.arm].alpha, "rnd", self.config.pretrain_steps, folder,
             self._model(job.reward_model), seed=job.seed, prompt_style=job.prompt_style,
             eval_every=self.config.eval_every, device=self.device,
             callbacks=[StepReporter(report)],

@@ -96,7 +96,7 @@ def pretrain(
     """PPO on ``alpha * r_RND + (1 - alpha) * r_LAMP``; evaluations log the pretraining env's
     reach-and-grasp return on unseen scenes."""
     if novelty != "rnd" and alpha > 0:
-        raise ValueError("PPO's novelty is RND only: use the rnd, lamp-with-rnd or vlm arms")
+        raise ValueError(f"PPO's novelty is RND only, got {novelty!r}")
     env_kwargs = {"max_episode_steps": config.max_episode_steps}
     venv = make_pretrain_venv(
         lamp_envs.PRETRAIN_ENV_ID, n_envs=1, alpha=alpha, model=model,

@@ -236,7 +236,7 @@ def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys)
     assert not os.listdir(tmp_path)  # refused before anything was written
 
 
-@pytest.mark.parametrize(("agent", "arm"), [("ppo", "rnd"), ("mwm", "lamp")])
+@pytest.mark.parametrize(("agent", "arm"), [("ppo", "lamp"), ("mwm", "lamp")])
 def test_the_same_grid_runs_on_the_other_agents(agent, arm, tmp_path, capsys):
     argv = ["experiment", "--agent", agent, "--preset", "tiny", "--arms", "scratch", arm,
             "--workers", "0", "--no-progress", "--logdir", str(tmp_path)]  # fmt: skip
@@ -249,6 +249,15 @@ def test_the_same_grid_runs_on_the_other_agents(agent, arm, tmp_path, capsys):
     steps = sorted(int(r["step"]) for r in rows(tmp_path / "results.csv") if r["arm"] == arm)
     assert steps and steps[-1] >= 60
     assert (tmp_path / "pretrain_curves.png").exists()
+
+
+def test_ppo_refuses_the_p2e_arm_before_anything_runs(tmp_path, capsys):
+    argv = ["experiment", "--agent", "ppo", "--preset", "tiny", "--arms", "scratch", "p2e",
+            "--workers", "0", "--no-progress", "--logdir", str(tmp_path)]  # fmt: skip
+    with pytest.raises(SystemExit):
+        main(argv)
+    assert "--agent ppo has no Plan2Explore" in capsys.readouterr().err
+    assert not os.listdir(tmp_path)
 
 
 def test_grid_counts_each_run_once_and_names_the_valid_arms():
