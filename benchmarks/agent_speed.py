@@ -3,6 +3,7 @@
     python benchmarks/agent_speed.py                  # paper and small presets
     python benchmarks/agent_speed.py --presets small  # quicker
     python benchmarks/agent_speed.py --device cuda    # on a GPU
+    python benchmarks/agent_speed.py --device cuda --compile   # also the torch.compile'd path
 
 A full update is what the loop does every ``train_every`` env steps: one MAE step on
 ``mae_batch x mae_length`` frames, then world model + Plan2Explore + imagination + actor-critic on
@@ -58,8 +59,9 @@ def random_batch(config: MWMConfig, batch: int, length: int, seed: int) -> dict[
     return data
 
 
-def seconds_per_update(config: MWMConfig, device: str, repeats: int) -> float:
-    """Best-of-``repeats`` wall time of one full update, after one warm-up update."""
+def seconds_per_update(config: MWMConfig, device: str, repeats: int) -> tuple[float, float]:
+    """Best-of-``repeats`` wall time of one full update after one warm-up update, and the
+    warm-up's own time (with ``compile``, the compilation)."""
     torch.manual_seed(0)
     agent = MWMAgent(config, *lamp_spaces(config, LANG_DIM), device=device)
     mae_batch = random_batch(config, config.mae_batch, config.mae_length, 0)
@@ -74,7 +76,7 @@ def seconds_per_update(config: MWMConfig, device: str, repeats: int) -> float:
         if device.startswith("cuda"):
             torch.cuda.synchronize()
         times.append(time.perf_counter() - start)
-    return min(times[1:])
+    return min(times[1:]), times[0]
 
 
 def replay_bytes_ratio(episodes: int = 2) -> tuple[float, int]:
@@ -130,6 +132,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--peak-steps", type=int, default=1500, help="0 skips the memory run")
+    parser.add_argument(
+        "--compile", action="store_true", help="also the package path with compile=True"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"device {args.device}, {args.threads} torch threads, best of {args.repeats}")
@@ -138,12 +143,19 @@ def main() -> None:
             name, bf16=False, vectorized_ensemble=False, frame_chunk=0, imag_chunk=0
         )
         fast = get_config(name, bf16=True, vectorized_ensemble=True)
-        t_naive = seconds_per_update(naive, args.device, args.repeats)
-        t_fast = seconds_per_update(fast, args.device, args.repeats)
+        t_naive, _ = seconds_per_update(naive, args.device, args.repeats)
+        t_fast, _ = seconds_per_update(fast, args.device, args.repeats)
         print(
             f"{name:>6}: straightforward {t_naive:7.2f} s/update | package {t_fast:7.2f} s/update"
             f" ({1 / t_fast:.2f} updates/s) | speed-up {t_naive / t_fast:.2f}x"
         )
+        if args.compile:
+            compiled = get_config(name, bf16=True, vectorized_ensemble=True, compile=True)
+            t_compiled, first = seconds_per_update(compiled, args.device, args.repeats)
+            print(
+                f"{name:>6}: compiled {t_compiled:7.2f} s/update ({1 / t_compiled:.2f} updates/s)"
+                f" | speed-up {t_naive / t_compiled:.2f}x | first update {first:.0f} s"
+            )
     ratio, raw = replay_bytes_ratio()
     print(f"replay: {ratio:.3f}x the raw bytes of one observation ({raw} B) per transition")
     if args.peak_steps:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
@@ -117,6 +118,23 @@ def _draw(logdirs: list[str], parser: argparse.ArgumentParser, **run_figure: Any
             files = [plot_runs(logdirs, **run_figure)]
     except (ValueError, OSError) as error:  # FileNotFoundError: not a run's logdir
         parser.error(str(error))
+    for path in files:
+        print(f"wrote {path}")
+    return 0
+
+
+def _diagnose(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from lamp_agents.mwm.diagnostics import diagnose, save
+
+    try:
+        diagnosis = diagnose(
+            args.logdir, args.episodes, device=args.device,
+            max_episode_steps=args.max_episode_steps,
+        )  # fmt: skip
+        files = save(diagnosis, args.out or Path(args.logdir) / "diagnosis")
+    except (ValueError, OSError) as error:  # FileNotFoundError: no checkpoint there
+        parser.error(str(error))
+    print(diagnosis.table())
     for path in files:
         print(f"wrote {path}")
     return 0
@@ -272,6 +290,22 @@ def build_parser() -> argparse.ArgumentParser:
             out=args.out, window=args.window, title=args.title,
         )
     )  # fmt: skip
+
+    diag = sub.add_parser(
+        "diagnose",
+        help="check an MWM task run: reward head, critic, imagination, actions",
+        description="Four checks of a trained MWM task run (lamp train / finetune --agent "
+        "mwm) on scripted-expert episodes of its task on held-out layouts: the reward head "
+        "against the reward, the critic against the real return-to-go, open-loop imagined "
+        "reward sums against the real ones, and the share of actions at +-1 over training. "
+        "Writes diagnosis.json and diagnosis.png.",
+    )
+    diag.add_argument("logdir", help="the run's folder")
+    diag.add_argument("--episodes", type=positive_int, default=5, help="expert episodes")
+    diag.add_argument("--max-episode-steps", type=positive_int, help="override the env's 150")
+    diag.add_argument("--out", help="the folder for the files (default: LOGDIR/diagnosis)")
+    diag.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, ...")
+    diag.set_defaults(handler=lambda args: _diagnose(args, diag))
 
     train = sub.add_parser(
         "train",

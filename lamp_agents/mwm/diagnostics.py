@@ -1,0 +1,285 @@
+"""Why an MWM run does or does not learn: four checks of a trained task run (``lamp diagnose``).
+
+On expert episodes of the run's task, on layouts no training or evaluation episode used
+(seeds from :data:`HELD_OUT_SEED`), with the run's instruction:
+
+1. **reward head**: its prediction against the env's reward at every posterior state;
+2. **value**: the critic along the episode (times the actor's reward scale, so it is in reward
+   units) against the real discounted return-to-go (the expert's, so a higher bar than the
+   agent's own policy; what matters is whether the critic ranks states alike);
+3. **imagination**: from each posterior state, the world model rolled ``imag_horizon`` steps
+   open-loop on the expert's real actions; the sum of imagined rewards against the real sum;
+
+and over training, from the run's replay (prefill excluded):
+
+4. **actions**: the share of action components within 0.05 of the bounds ±1 (a collapsed
+   policy sits there) and their histogram, per quarter of the run's episodes.
+
+Correlations near 1 and small errors say the model and the critic see the task; a reward head
+that tracks the reward with a value that does not points at the actor-critic, and so on.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import lamp_envs
+from lamp_agents.mwm.agent import MWMAgent
+from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
+from lamp_agents.mwm.envs import lamp_spaces, make_env
+from lamp_agents.mwm.world_model import RSSM
+from lamp_agents.replay import FILE_NAME, EpisodeRecorder, Replay
+from lamp_rewards import RewardModel, load_reward_model
+
+HELD_OUT_SEED = 3 * 10**9  # above every training (seed * 1e5 + i) and evaluation (1e9 + step) seed
+SATURATED = 0.95  # |action| above this counts as at the bound
+HISTOGRAM_BINS = 20
+
+
+@dataclass
+class Diagnosis:
+    """The four checks' figures (see the module docs); ``curves`` holds the series the figure
+    draws (the first expert episode, the imagination pairs, the action histograms)."""
+
+    env_id: str
+    env_steps: int
+    expert_episodes: int
+    expert_success: float
+    reward_rmse: float
+    reward_std: float  # of the real reward: what an RMSE compares with
+    reward_correlation: float
+    value_correlation: float
+    value_to_return: float  # mean critic value (reward units) / mean real return-to-go
+    imagined_correlation: float
+    imagined_rmse: float
+    imagined_std: float  # of the real H-step reward sums
+    action_saturation: list[float]  # per quarter of training
+    curves: dict[str, Any]
+
+    def table(self) -> str:
+        rows = [
+            ("expert episodes (held-out layouts), success", f"{self.expert_episodes}, "
+             f"{self.expert_success:.2f}"),
+            ("reward head: RMSE / std of reward, correlation",
+             f"{self.reward_rmse:.3f} / {self.reward_std:.3f}, {self.reward_correlation:.2f}"),
+            ("critic vs real return-to-go: correlation, scale ratio",
+             f"{self.value_correlation:.2f}, {self.value_to_return:.2f}"),
+            ("imagined vs real H-step reward sums: RMSE / std, correlation",
+             f"{self.imagined_rmse:.3f} / {self.imagined_std:.3f}, "
+             f"{self.imagined_correlation:.2f}"),
+            ("actions at +-1, per quarter of training",
+             " ".join(f"{s:.2f}" for s in self.action_saturation)),
+        ]  # fmt: skip
+        width = max(len(name) for name, _ in rows)
+        return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
+
+
+def _correlation(a: np.ndarray, b: np.ndarray) -> float:
+    if a.std() < 1e-8 or b.std() < 1e-8:
+        return float("nan")  # a constant series correlates with nothing
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def _rmse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((a - b) ** 2)))
+
+
+def return_to_go(reward: np.ndarray, discount: float) -> np.ndarray:
+    """``G_t = sum_k discount^k r_{t+1+k}`` within the episode: what a state's value predicts
+    (``reward[t]`` is the reward of arriving at state t, as in the replay)."""
+    out = np.zeros(len(reward), np.float64)
+    for t in range(len(reward) - 2, -1, -1):
+        out[t] = reward[t + 1] + discount * out[t + 1]
+    return out
+
+
+def expert_episodes(
+    env_id: str,
+    model: RewardModel,
+    image_size: int,
+    instruction: str,
+    episodes: int,
+    max_episode_steps: int | None = None,
+) -> list[dict[str, np.ndarray]]:
+    """``episodes`` scripted-expert episodes in the replay's layout, on held-out layouts."""
+    env = make_env(env_id, model, image_size, instruction=instruction,
+                   max_episode_steps=max_episode_steps)  # fmt: skip
+    expert, recorder, out = lamp_envs.make_expert(env), EpisodeRecorder(), []
+    try:
+        for index in range(episodes):
+            obs, info = env.reset(seed=HELD_OUT_SEED + index)
+            recorder.reset(obs, info)
+            episode = None
+            while episode is None:
+                action = np.asarray(expert(obs), np.float32)
+                obs, reward, terminated, truncated, info = env.step(action)
+                episode = recorder.step(action, obs, reward, terminated, truncated, info)
+            out.append(episode)
+    finally:
+        env.close()
+    return out
+
+
+@torch.no_grad()
+def _episode_checks(agent: MWMAgent, episode: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Posterior states of one episode, then the reward head, the critic and open-loop
+    imagination on them."""
+    c, wm, ac = agent.config, agent.world_model, agent.actor_critic
+    length = len(episode["reward"])
+    whole = Replay(None)  # the whole episode as one [1, T + 1] sequence, laid out as in training
+    whole.add(episode)
+    data = agent.to_torch(whole.sample(1, length))
+    tokens = agent.tokens(data["images"], data["mae_state"])
+    with agent.autocast():
+        embed = wm.encoder(tokens.flatten(0, 1)).unflatten(0, tokens.shape[:2])
+        post, _ = wm.rssm.observe(embed, data["action"].float(), data["is_first"].bool())
+        feat = RSSM.feat(post)[0]
+        lang = agent._lang(data)
+        inputs = ac.inputs(feat, None if lang is None else lang[0])
+        value = ac.critic(inputs).squeeze(-1).float() * ac.reward_norm.mag
+        predicted = wm.reward(feat)
+        # open loop: from state t, the real actions t+1..t+H through the prior
+        horizon = min(c.imag_horizon, length - 1)
+        starts = length - horizon
+        state = {k: v[0, :starts] for k, v in post.items()}
+        actions = data["action"][0].float()
+        imagined = torch.zeros(starts, device=agent.device)
+        for k in range(1, horizon + 1):
+            state = wm.rssm.img_step(state, actions[k : k + starts])
+            imagined += wm.reward(RSSM.feat(state))
+    reward = episode["reward"].astype(np.float64)
+    real = np.array([reward[t + 1 : t + 1 + horizon].sum() for t in range(starts)])
+    return {
+        "reward": reward,
+        "predicted_reward": predicted.cpu().numpy().astype(np.float64),
+        "value": value.cpu().numpy().astype(np.float64),
+        "return_to_go": return_to_go(reward, c.discount),
+        "imagined_sum": imagined.cpu().numpy().astype(np.float64),
+        "real_sum": real,
+    }
+
+
+def action_saturation(replay_dir: Path, prefill: int, parts: int = 4) -> tuple[list, list]:
+    """Per ``parts`` consecutive slices of the run's episodes (random prefill steps dropped):
+    the share of action components with ``|a| > SATURATED``, and their histogram."""
+    files = sorted(
+        (int(m[1]), path)
+        for path in replay_dir.glob("*.npz")
+        if (m := FILE_NAME.fullmatch(path.name))
+    )
+    actions, seen = [], 0
+    for _, path in files:
+        with np.load(path) as episode:
+            action = episode["action"][1:]  # entry 0 is the reset's placeholder
+        keep = action[max(prefill - seen, 0) :]
+        seen += len(action)
+        if len(keep):
+            actions.append(keep)
+    if not actions:
+        return [], []
+    shares, histograms = [], []
+    edges = np.linspace(-1, 1, HISTOGRAM_BINS + 1)
+    for chunk in np.array_split(np.arange(len(actions)), min(parts, len(actions))):
+        values = np.concatenate([actions[i] for i in chunk]).ravel()
+        shares.append(float(np.mean(np.abs(values) > SATURATED)))
+        histograms.append((np.histogram(values, edges)[0] / len(values)).tolist())
+    return shares, histograms
+
+
+def diagnose(
+    logdir: str | Path,
+    episodes: int = 5,
+    reward_model: RewardModel | None = None,
+    device: str = "cpu",
+    max_episode_steps: int | None = None,
+) -> Diagnosis:
+    """The checks of the task run (``lamp train`` or ``lamp finetune``, MWM) in ``logdir``."""
+    logdir = Path(logdir)
+    state = read_checkpoint(logdir / "checkpoint.pt")
+    if state.get("kind") not in ("scratch", "finetune"):
+        raise ValueError(f"{logdir} is not an MWM task run (lamp train / finetune --agent mwm)")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    config = checkpoint_config(state)
+    model = load_reward_model() if reward_model is None else reward_model
+    env_id, instruction = state["env_id"], state["instruction"]
+    recorded = expert_episodes(
+        env_id, model, config.image_size, instruction, episodes, max_episode_steps
+    )
+    lang_dim = recorded[0][config.lang_key].shape[-1]
+    proprio_dim = recorded[0][config.state_key].shape[-1]
+    action_dim = recorded[0]["action"].shape[-1]
+    agent = MWMAgent(config, *lamp_spaces(config, lang_dim, proprio_dim, action_dim),
+                     "reward", device)  # fmt: skip
+    load_into(agent, state, parts=["mae", "world_model", "actor_critic"], optimizers=False)
+    agent.eval()
+    checks = [_episode_checks(agent, episode) for episode in recorded]
+    joined = {key: np.concatenate([c[key] for c in checks]) for key in checks[0]}
+    # entry 0 of an episode is its reset: no reward was received there
+    real_reward = np.concatenate([c["reward"][1:] for c in checks])
+    head_reward = np.concatenate([c["predicted_reward"][1:] for c in checks])
+    shares, histograms = action_saturation(logdir / "replay", config.prefill)
+    return Diagnosis(
+        env_id=env_id,
+        env_steps=int(state["env_steps"]),
+        expert_episodes=episodes,
+        expert_success=float(np.mean([e["success"].any() for e in recorded])),
+        reward_rmse=_rmse(head_reward, real_reward),
+        reward_std=float(real_reward.std()),
+        reward_correlation=_correlation(head_reward, real_reward),
+        value_correlation=_correlation(joined["value"], joined["return_to_go"]),
+        value_to_return=float(joined["value"].mean() / joined["return_to_go"].mean()),
+        imagined_correlation=_correlation(joined["imagined_sum"], joined["real_sum"]),
+        imagined_rmse=_rmse(joined["imagined_sum"], joined["real_sum"]),
+        imagined_std=float(joined["real_sum"].std()),
+        action_saturation=shares,
+        curves={
+            "episode": {k: v.tolist() for k, v in checks[0].items()},
+            "imagined_sum": joined["imagined_sum"].tolist(),
+            "real_sum": joined["real_sum"].tolist(),
+            "action_histograms": histograms,
+        },
+    )
+
+
+def save(diagnosis: Diagnosis, out: str | Path) -> list[Path]:
+    """``diagnosis.json`` and ``diagnosis.png`` (the four checks' panels) in folder ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = asdict(diagnosis)
+    (out / "diagnosis.json").write_text(json.dumps(data, indent=1) + "\n")
+    episode = diagnosis.curves["episode"]
+    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    axes[0].plot(episode["reward"], label="env reward")
+    axes[0].plot(episode["predicted_reward"], label="reward head")
+    axes[0].set(title="1. reward, first expert episode", xlabel="step")
+    axes[1].plot(episode["return_to_go"], label="real return-to-go")
+    axes[1].plot(episode["value"], label="critic (reward units)")
+    axes[1].set(title="2. value, first expert episode", xlabel="step")
+    axes[2].scatter(diagnosis.curves["real_sum"], diagnosis.curves["imagined_sum"], s=4)
+    axes[2].set(title="3. H-step reward sums", xlabel="real", ylabel="imagined (open loop)")
+    lows = np.linspace(-1, 1, HISTOGRAM_BINS + 1)[:-1] + 1 / HISTOGRAM_BINS
+    for index, histogram in enumerate(diagnosis.curves["action_histograms"]):
+        axes[3].plot(lows, histogram, label=f"quarter {index + 1}")
+    axes[3].set(title="4. action components over training", xlabel="action", ylabel="share")
+    for ax in (axes[0], axes[1], axes[3]):
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{diagnosis.env_id}, MWM after {diagnosis.env_steps} env steps")
+    fig.tight_layout()
+    fig.savefig(out / "diagnosis.png", dpi=100)
+    plt.close(fig)
+    return [out / "diagnosis.json", out / "diagnosis.png"]
+
+
+__all__ = ["HELD_OUT_SEED", "Diagnosis", "action_saturation", "diagnose", "return_to_go", "save"]

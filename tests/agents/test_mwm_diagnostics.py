@@ -1,0 +1,61 @@
+"""``lamp diagnose``: the four checks of an MWM task run, their parts on known inputs."""
+
+import json
+
+import numpy as np
+import pytest
+
+from lamp_agents.cli import main
+from lamp_agents.mwm.diagnostics import action_saturation, return_to_go
+from tests.agents.test_mwm import _cli
+
+
+def test_return_to_go_is_the_discounted_sum_of_the_rewards_that_follow():
+    reward = np.array([0.0, 1.0, 2.0, 3.0])  # entry 0: the reset, no reward
+    assert return_to_go(reward, 0.5).tolist() == [1 + 0.5 * 2 + 0.25 * 3, 2 + 0.5 * 3, 3, 0]
+
+
+def test_action_saturation_drops_the_prefill_and_splits_training_in_order(tmp_path):
+    # four episodes of 4 steps: the first (the prefill) at the bounds, then ever more saturated
+    per_episode = [1.0, 0.0, 0.5, 1.0]
+    for index, share in enumerate(per_episode):
+        action = np.zeros((5, 4), np.float32)  # entry 0 is the reset's placeholder
+        action[1:, : int(share * 4)] = -1.0
+        np.savez(tmp_path / f"{index:09d}-4.npz", action=action)
+    (tmp_path / "000000099-4.npz.tmp").write_bytes(b"a killed write")  # not an episode
+    shares, histograms = action_saturation(tmp_path, prefill=4, parts=3)
+    assert shares == [0.0, 0.5, 1.0]
+    assert all(abs(sum(h) - 1) < 1e-9 for h in histograms)
+    assert histograms[2][0] == 1.0  # every component of the last episode in the lowest bin
+
+
+def test_a_task_run_is_diagnosed_through_the_cli(tmp_path, capsys):
+    logdir = tmp_path / "scratch"
+    train = _cli("train", "--env", "LampReachTarget-v0", "--steps", "36", "--logdir", str(logdir))
+    assert main(train) == 0
+    capsys.readouterr()
+    argv = ["diagnose", str(logdir), "--episodes", "2", "--max-episode-steps", "12"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "reward head" in out and "wrote" in out
+    saved = json.loads((logdir / "diagnosis" / "diagnosis.json").read_text())
+    assert saved["env_id"] == "LampReachTarget-v0" and saved["expert_episodes"] == 2
+    episode = saved["curves"]["episode"]
+    assert len(episode["reward"]) == len(episode["value"]) == 13  # 12 steps + the reset
+    for key in ("reward_rmse", "reward_std", "imagined_rmse", "value_to_return"):
+        assert np.isfinite(saved[key]), key
+    # tiny's prefill is 20 steps: two of the three 12-step episodes hold policy actions
+    shares = saved["action_saturation"]
+    assert len(shares) == 2 and all(0 <= share <= 1 for share in shares)
+    assert (logdir / "diagnosis" / "diagnosis.png").stat().st_size > 10_000
+
+
+def test_diagnosing_a_pretraining_is_a_clear_error(tmp_path, capsys):
+    logdir = tmp_path / "pre"
+    assert main(_cli("pretrain", "--steps", "12", "--logdir", str(logdir))) == 0
+    with pytest.raises(SystemExit):
+        main(["diagnose", str(logdir)])
+    assert "is not an MWM task run" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["diagnose", str(tmp_path / "nothing")])
+    assert "nothing" in capsys.readouterr().err
