@@ -12,7 +12,8 @@ values). Two paths are timed in the same run, on the same weights' shapes:
 
 - straightforward: fp32, the Plan2Explore ensemble as a Python loop over its members, every
   batch in one piece;
-- package: bf16 autocast (AMX on a CPU, tensor cores on a GPU), the ensemble as one batched
+- package: bf16 autocast where the device has native bf16 (AVX-512 / AMX CPUs, GPUs; an AVX2
+  CPU emulates it, slower than fp32, so there it stays fp32), the ensemble as one batched
   matmul per layer, and (``paper`` preset) big batches in chunks that keep temporaries small
   (``frame_chunk``, ``imag_chunk``: on a CPU, fresh GB-sized tensors cost more in page faults
   than in arithmetic).
@@ -37,6 +38,7 @@ import torch
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.config import MWMConfig, get_config
 from lamp_agents.mwm.envs import lamp_spaces
+from lamp_rewards import bf16_pays
 
 LANG_DIM = 384  # the built-in model's instruction embedding
 
@@ -137,12 +139,16 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"device {args.device}, {args.threads} torch threads, best of {args.repeats}")
+    print(
+        f"device {args.device}, {args.threads} torch threads, best of {args.repeats}, package "
+        f"bf16 {'on' if bf16_pays(args.device) else 'off'} "
+        f"(CPU capability {torch.backends.cpu.get_cpu_capability()})"
+    )
     for name in args.presets:
         naive = get_config(
             name, bf16=False, vectorized_ensemble=False, frame_chunk=0, imag_chunk=0
         )
-        fast = get_config(name, bf16=True, vectorized_ensemble=True)
+        fast = get_config(name, vectorized_ensemble=True)  # bf16 where native
         t_naive, _ = seconds_per_update(naive, args.device, args.repeats)
         t_fast, _ = seconds_per_update(fast, args.device, args.repeats)
         print(
@@ -150,7 +156,7 @@ def main() -> None:
             f" ({1 / t_fast:.2f} updates/s) | speed-up {t_naive / t_fast:.2f}x"
         )
         if args.compile:
-            compiled = get_config(name, bf16=True, vectorized_ensemble=True, compile=True)
+            compiled = get_config(name, vectorized_ensemble=True, compile=True)
             t_compiled, first = seconds_per_update(compiled, args.device, args.repeats)
             print(
                 f"{name:>6}: compiled {t_compiled:7.2f} s/update ({1 / t_compiled:.2f} updates/s)"

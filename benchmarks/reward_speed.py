@@ -26,12 +26,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from lamp_rewards.models.base import RewardModel
+from lamp_rewards.models.base import RewardModel, bf16_pays
 
 INSTRUCTION = "pick up the mug"
 
 
-def r3m_model(depth: int, bf16: bool) -> RewardModel:
+def r3m_model(depth: int, bf16: bool | None) -> RewardModel:
     import torchvision
     from transformers import DistilBertConfig, DistilBertModel
 
@@ -53,7 +53,7 @@ def r3m_model(depth: int, bf16: bool) -> RewardModel:
     )
 
 
-def clip_model(bf16: bool) -> RewardModel:
+def clip_model(bf16: bool | None) -> RewardModel:
     from transformers import CLIPConfig, CLIPModel
 
     from lamp_rewards.models.clip_common import CLIP_MEAN, CLIP_STD, ImagePreprocessor
@@ -66,7 +66,7 @@ def clip_model(bf16: bool) -> RewardModel:
     return ClipZestRewardModel(model, vendored_clip_tokenizer(), preprocess, "cpu", bf16)
 
 
-def xclip_model(bf16: bool) -> RewardModel:
+def xclip_model(bf16: bool | None) -> RewardModel:
     from transformers import XCLIPConfig, XCLIPModel
 
     from lamp_rewards.models.base import IMAGENET_MEAN, IMAGENET_STD
@@ -114,7 +114,7 @@ def package_rate(model: RewardModel, frames: np.ndarray) -> float:
 
 
 Naive = Callable[[RewardModel, np.ndarray], float]
-BENCHMARKS: dict[str, tuple[str, int, Callable[[bool], RewardModel], Naive]] = {
+BENCHMARKS: dict[str, tuple[str, int, Callable[[bool | None], RewardModel], Naive]] = {
     "r3m18": ("R3M ResNet-18", 224, lambda bf16: r3m_model(18, bf16), naive_rate),
     "r3m50": ("R3M ResNet-50", 128, lambda bf16: r3m_model(50, bf16), naive_rate),
     "clip": ("CLIP-ZeST ViT-B/32", 224, clip_model, naive_rate),
@@ -128,12 +128,16 @@ def main() -> None:
     parser.add_argument("--models", nargs="*", default=list(BENCHMARKS), choices=list(BENCHMARKS))
     parser.add_argument("--repeats", type=int, default=3, help="runs of each path; best counts")
     args = parser.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU "
+        f"({torch.backends.cpu.get_cpu_capability()}: bf16 autocast "
+        f"{'on' if bf16_pays('cpu') else 'off, not native here'})"
+    )
     print(f"{'model':22s} {'size':>5s} {'naive f/s':>10s} {'package f/s':>12s} {'ratio':>7s}")
     for key in args.models:
         label, size, build, naive_path = BENCHMARKS[key]
         frames = np.random.default_rng(0).integers(0, 256, (args.frames, size, size, 3), np.uint8)
-        naive_model, package_model = build(False), build(True)
+        naive_model, package_model = build(False), build(None)  # None: the package's default
         naive = max(naive_path(naive_model, frames) for _ in range(args.repeats))
         package = max(package_rate(package_model, frames) for _ in range(args.repeats))
         print(f"{label:22s} {size:5d} {naive:10.1f} {package:12.1f} {package / naive:6.1f}x")

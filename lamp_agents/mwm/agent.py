@@ -36,6 +36,7 @@ from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.mae import MaskedAutoencoder
 from lamp_agents.mwm.world_model import RSSM, State, WorldModel
 from lamp_agents.nets import Optimizer, StreamNorm, chunk_slices, chunked, frozen
+from lamp_rewards import bf16_pays
 
 PolicyState = tuple[State, torch.Tensor] | None  # (RSSM state, previous action) of one env
 
@@ -153,8 +154,10 @@ class MWMAgent(nn.Module):
 
     @contextmanager
     def autocast(self) -> Iterator[None]:
-        """bf16 autocast of the forward passes where configured (AMX on CPU, tensor cores)."""
-        with torch.autocast(self.device.type, torch.bfloat16, enabled=self.config.bf16):
+        """bf16 autocast of the forward passes if configured (``None``: where the device has
+        native bf16, :func:`lamp_rewards.bf16_pays`)."""
+        enabled = bf16_pays(self.device) if self.config.bf16 is None else self.config.bf16
+        with torch.autocast(self.device.type, torch.bfloat16, enabled=enabled):
             yield
 
     def to_torch(self, batch: Mapping[str, np.ndarray]) -> dict[str, torch.Tensor]:

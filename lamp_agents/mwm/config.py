@@ -97,7 +97,9 @@ class MWMConfig:
     eval_every: int = 10_000
     eval_episodes: int = 5
     log_every: int = 1_000
-    bf16: bool = True  # autocast the networks' forward passes (CPU AMX or GPU)
+    # bf16 autocast of the forward passes; None: where the device has native bf16 (a GPU, an
+    # AVX-512 / AMX CPU; an AVX2 CPU emulates it, several times slower than fp32)
+    bf16: bool | None = None
     vectorized_ensemble: bool = True
     # Big batches in chunks on a CPU (``lamp_agents.nets.chunked``; 0 = all at once): frames
     # for the ViTs (MAE steps as accumulated micro-batches), start states for the imagined

@@ -14,7 +14,8 @@ of the same env, then minimises:
   random frame and at its last one.
 
 Frames get random shifts (+-4 pixels) so the convnet does not memorise layouts. MiniLM is frozen:
-every sentence is embedded once, before training. bf16 autocast with channels-last convolutions.
+every sentence is embedded once, before training. bf16 autocast (where the CPU has native bf16)
+with channels-last convolutions.
 ``python -m lamp_rewards.builtin.train --data DIR --out lamp_rewards/assets/builtin/model.pt``.
 """
 
@@ -33,6 +34,7 @@ from torch.nn import functional
 from tqdm import tqdm
 
 from lamp_rewards.builtin.data import PRETRAIN_ID, Episode, load_shards
+from lamp_rewards.models.base import bf16_pays
 from lamp_rewards.models.builtin import DEFAULT_CONFIG, BuiltinNet, MiniLM, save_checkpoint
 
 SHIFT = 4  # pixels of random translation
@@ -151,7 +153,7 @@ def losses(
     index = batch["frames"]
     b = len(index)
     pixels = random_shift(data.frames[index.flatten()].float(), generator)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16_pays("cpu")):
         features = net.frames(pixels).float().view(b, 7, -1)
     f0, fa, fb, fc, q0, qd, q_last = features.unbind(1)
 

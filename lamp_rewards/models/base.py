@@ -19,6 +19,7 @@ context, so each step costs one image encoding (batched across sub-envs) and a s
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
@@ -38,9 +39,24 @@ def default_device(device: str | torch.device | None = None) -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+@functools.cache
+def _native_bf16(device_type: str) -> bool:
+    if device_type == "cuda":
+        return True
+    # oneDNN's own check: AVX-512 (or AMX, or Arm bf16) where bf16 kernels exist
+    return device_type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def bf16_pays(device: torch.device | str) -> bool:
+    """Whether bf16 autocast speeds ``device`` up: GPUs, and CPUs with native bf16 kernels
+    (AVX-512, AMX). An AVX2-only CPU emulates them, several times slower than fp32 (see the
+    README), so a ``bf16=None`` ("where it pays") model or agent runs fp32 there."""
+    return _native_bf16(torch.device(device).type)
+
+
 @contextlib.contextmanager
 def fast_inference(device: torch.device, bf16: bool = True) -> Iterator[None]:
-    """No gradient, and bf16 autocast where it pays (CPUs with AMX/AVX-512 bf16, and GPUs)."""
+    """No gradient, and bf16 autocast if ``bf16``."""
     with torch.inference_mode():
         if bf16:
             with torch.autocast(device.type, dtype=torch.bfloat16):
@@ -91,9 +107,9 @@ class RewardModel(ABC):
     text_dim: int  # size of encode_text's embeddings (the agent's ``lang_embedding``)
     text_bound: float = math.inf  # |entry| <= this for every embedding (1 for unit vectors)
 
-    def __init__(self, device: str | torch.device | None = None, bf16: bool = True):
+    def __init__(self, device: str | torch.device | None = None, bf16: bool | None = None):
         self.device = default_device(device)
-        self.bf16 = bf16
+        self.bf16 = bf16_pays(self.device) if bf16 is None else bf16  # None: where it pays
         self._text_cache: dict[str, torch.Tensor] = {}
 
     def __deepcopy__(self, memo: dict) -> RewardModel:

@@ -140,7 +140,7 @@ class BuiltinRewardModel(RewardModel):
         self,
         net: BuiltinNet,
         device: str | torch.device | None = None,
-        bf16: bool = True,
+        bf16: bool | None = None,
         text_encoder: MiniLM | None = None,
     ):
         super().__init__(device, bf16)
@@ -218,7 +218,7 @@ def load_net(checkpoint: str | Path | None = None) -> tuple[BuiltinNet, dict[str
 def load(
     checkpoint: str | Path | None = None,
     device: str | torch.device | None = None,
-    bf16: bool = True,
+    bf16: bool | None = None,
 ) -> BuiltinRewardModel:
     """The built-in reward model from ``checkpoint`` (default: the weights in the package)."""
     net, _ = load_net(checkpoint)

@@ -150,7 +150,7 @@ class ClipZestRewardModel(RewardModel):
         tokenizer: PreTrainedTokenizerBase,
         preprocess: ImagePreprocessor,
         device: str | torch.device | None = None,
-        bf16: bool = True,
+        bf16: bool | None = None,
         inversions: Mapping[str, str] | None = None,
     ):
         super().__init__(device, bf16)
@@ -340,7 +340,7 @@ def convert_openai_checkpoint(
 def load(
     checkpoint: str | Path | None,
     device: str | torch.device | None = None,
-    bf16: bool = True,
+    bf16: bool | None = None,
     inversions: Mapping[str, str] | None = None,
 ) -> ClipZestRewardModel:
     """CLIP-ZeST from a local ``CLIPModel`` directory or OpenAI ``.pt`` file.

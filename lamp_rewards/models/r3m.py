@@ -70,7 +70,7 @@ class R3MRewardModel(RewardModel):
         feature_dim: int,
         text_dim: int,
         device: str | torch.device | None = None,
-        bf16: bool = True,
+        bf16: bool | None = None,
         batch_text: bool = False,
         max_tokens: int = 512,
     ):
@@ -147,7 +147,7 @@ def _frozen(module: nn.Module, device: torch.device) -> nn.Module:
 def load(
     checkpoint: str | Path | None,
     device: str | torch.device | None = None,
-    bf16: bool = True,
+    bf16: bool | None = None,
     batch_text: bool = False,
     tokenizer: Any = None,
 ) -> R3MRewardModel:

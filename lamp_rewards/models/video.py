@@ -160,7 +160,7 @@ class VideoRewardModel(RewardModel):
         self,
         backbone: VideoTextBackbone,
         device: str | torch.device | None = None,
-        bf16: bool = True,
+        bf16: bool | None = None,
         sampling: Sampling = "paper",
         clip_batch_size: int = 8,
     ):
@@ -207,7 +207,7 @@ BACKBONES: dict[str, Callable[[Path, torch.device], VideoTextBackbone]] = {
 def load(
     checkpoint: str | Path | None,
     device: str | torch.device | None = None,
-    bf16: bool = True,
+    bf16: bool | None = None,
     sampling: Sampling = "paper",
     clip_batch_size: int = 8,
 ) -> VideoRewardModel:

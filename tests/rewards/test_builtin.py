@@ -11,7 +11,7 @@ import pytest
 import torch
 
 import lamp_envs  # noqa: F401  (registers the env ids)
-from lamp_rewards import load_reward_model
+from lamp_rewards import bf16_pays, load_reward_model
 from lamp_rewards.builtin.data import eval_seed, generate, load_shards, rollout
 from lamp_rewards.builtin.train import TrainConfig, train
 from lamp_rewards.models.builtin import BuiltinRewardModel, default_checkpoint, load
@@ -84,3 +84,16 @@ def test_missing_or_malformed_weights_are_clear_errors(tmp_path) -> None:
     torch.save(net_state, broken)
     with pytest.raises(ValueError, match="do not match"):
         load(broken)
+
+
+def test_bf16_is_used_by_default_only_where_the_cpu_has_it_natively() -> None:
+    """An AVX2 CPU emulates bf16 several times slower than fp32: there the default model is
+    the fp32 one; on an AVX-512 / AMX CPU it is the bf16 one."""
+    frames = np.random.default_rng(0).integers(0, 256, (3, 64, 64, 3), np.uint8)
+    default = load_reward_model("builtin", device="cpu")
+    assert default.bf16 == bf16_pays("cpu") and bf16_pays("cuda")
+    twin = load_reward_model("builtin", device="cpu", bf16=bf16_pays("cpu"))
+    other = load_reward_model("builtin", device="cpu", bf16=not bf16_pays("cpu"))
+    features = default.encode_frames(frames)
+    torch.testing.assert_close(features, twin.encode_frames(frames), rtol=0, atol=0)
+    assert not torch.equal(features, other.encode_frames(frames))  # bf16 rounds differently

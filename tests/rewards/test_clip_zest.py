@@ -185,7 +185,9 @@ def test_negative_equal_to_the_instruction_is_refused(clip_dir: Path, frames: np
 
 
 def test_load_time_inversions_and_bf16(clip_dir: Path, frames: np.ndarray):
-    reward_model = load_reward_model("clip-zest", clip_dir, inversions={"reach for": "leave"})
+    reward_model = load_reward_model(
+        "clip-zest", clip_dir, bf16=True, inversions={"reach for": "leave"}
+    )
     assert reward_model.invert("reach for the mug") == "leave the mug"
     rewards = reward_model.score_episode(frames, "reach for the mug")  # bf16 autocast
     assert rewards.shape == (6,) and np.isfinite(rewards).all() and rewards[0] == 0.0

@@ -124,7 +124,7 @@ def test_per_step_scoring_reuses_cached_frames(xclip_dir: Path, frames: np.ndarr
 
 
 def test_bf16_runs(xclip_dir: Path, frames: np.ndarray):
-    reward_model = load_reward_model("video", xclip_dir, device="cpu")
+    reward_model = load_reward_model("video", xclip_dir, device="cpu", bf16=True)
     rewards = reward_model.score_episode(frames[:4], "open the drawer")
     assert rewards.shape == (4,) and np.isfinite(rewards).all()
     assert np.abs(rewards).max() <= 1.0 + 1e-3  # cosines
