@@ -272,14 +272,15 @@ def run_experiment(
 
         ready = [r for r in todo if r.pretraining not in waiting]
         try:
-            if backend == "ray":
+            # With every run done, neither a Ray instance nor a worker pool is started.
+            if backend == "ray" and todo:
                 from lamp_agents.experiment.ray_backend import run_on_ray
 
                 run_on_ray(
                     spec, logdir, waiting, ready, bar, on_done, partial(_steps_file, logdir),
                     address=address, num_cpus=max(workers, 1),
                 )  # fmt: skip
-            elif workers <= 0:
+            elif workers <= 0 or not todo:
                 for job in waiting:
                     pretrain_job(spec, job, logdir, bar.update)
                 for run in todo:

@@ -2,9 +2,6 @@
 unit is retried, a killed driver resumes."""
 
 import json
-import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -12,16 +9,22 @@ import pytest
 
 from lamp_agents.cli import main
 from lamp_agents.experiment.ray_backend import unit_resources
-from tests.agents.test_experiment import (
+from tests.agents.grid_helpers import (
     ARGS,
     RUNS,
     TASK,
     assert_one_curve_per_run,
-    launch_until_a_run_is_done,
+    kill_then_rerun,
     rows,
 )
 
 pytest.importorskip("ray")
+
+
+@pytest.fixture(scope="module")
+def killed_ray_grid(tmp_path_factory):
+    """The tiny grid on a local Ray instance, its driver SIGKILLed once a run is done, rerun."""
+    return kill_then_rerun(tmp_path_factory.mktemp("ray"), "--backend", "ray")
 
 
 def summary_shape(logdir):
@@ -30,12 +33,18 @@ def summary_shape(logdir):
     return runs, set(summary), {arm: set(v) for arm, v in summary["arms"].items()}
 
 
-def test_the_tiny_grid_on_ray_gives_the_local_backends_files(tmp_path, capsys):
-    ray_dir, local_dir = tmp_path / "ray", tmp_path / "local"
-    assert main([*ARGS, "--backend", "ray", "--logdir", str(ray_dir)]) == 0
-    assert main([*ARGS, "--logdir", str(local_dir)]) == 0
-    assert_one_curve_per_run(ray_dir)
-    assert summary_shape(ray_dir) == summary_shape(local_dir)
+def test_a_killed_ray_driver_resumes_with_every_run_once(killed_ray_grid):
+    assert 1 <= len(killed_ray_grid.done) < len(RUNS), "killed mid-experiment"
+    finished = len(RUNS) - len(killed_ray_grid.done)
+    assert f"{finished} run(s) finished in this call" in killed_ray_grid.rerun_stdout
+    assert_one_curve_per_run(killed_ray_grid.logdir)
+
+
+def test_the_tiny_grid_on_ray_gives_the_local_backends_files(
+    killed_ray_grid, killed_local_grid, capsys
+):
+    ray_dir = killed_ray_grid.logdir
+    assert summary_shape(ray_dir) == summary_shape(killed_local_grid.logdir)
     assert summary_shape(ray_dir)[0] == RUNS
     for name in ("finetune_curves.png", "sample_efficiency.png", "pretrain_curves.png"):
         assert (ray_dir / name).stat().st_size > 10_000
@@ -88,6 +97,7 @@ def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
         # Both nodes busy (the scratch run and the lamp pretraining have begun, neither has
         # ended): removing one kills a unit, which Ray must run again on the other.
         deadline = time.monotonic() + 300
+
         def started() -> list:
             return [p for p in logdir.glob("*/*/" + STEPS_FILE) if p.read_text() not in ("", "0")]
 
@@ -102,18 +112,3 @@ def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
     finally:
         ray.shutdown()
         cluster.shutdown()
-
-
-def test_a_killed_ray_driver_resumes_with_every_run_once(tmp_path):
-    logdir = tmp_path / "grid"
-    command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, "--backend", "ray",
-               "--logdir", str(logdir)]  # fmt: skip
-    first = launch_until_a_run_is_done(command, logdir, timeout=300)
-    first.send_signal(signal.SIGKILL)
-    first.wait()
-    done = rows(logdir / "runs_done.csv")
-    assert 1 <= len(done) < len(RUNS)
-    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
-    assert rerun.returncode == 0, rerun.stderr[-2000:]
-    assert f"{len(RUNS) - len(done)} run(s) finished in this call" in rerun.stdout
-    assert_one_curve_per_run(logdir)

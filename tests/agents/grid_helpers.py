@@ -1,0 +1,105 @@
+"""The tiny experiment grid the experiment and Ray tests share: its command, its checks, and
+one launch that is SIGKILLed once a run is done and then rerun to the end."""
+
+import csv
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from lamp_agents.cli import main
+
+TASK = "LampReachTarget-v0"
+RUNS = {("scratch", TASK, "0"), ("lamp", TASK, "0")}
+ARGS = ["experiment", "--preset", "tiny", "--tasks", TASK, "--arms", "scratch", "lamp"]
+ARGS += ["--seeds", "0", "--workers", "2", "--no-progress"]
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def run_cli(logdir: Path) -> None:
+    assert main([*ARGS, "--logdir", str(logdir)]) == 0
+
+
+def run_key(row: dict[str, str]) -> tuple[str, str, str]:
+    return (row["arm"], row["task"], row["seed"])
+
+
+def assert_one_curve_per_run(logdir: Path) -> None:
+    results = rows(logdir / "results.csv")
+    keys = Counter((r["arm"], r["task"], r["seed"], r["step"]) for r in results)
+    assert max(keys.values()) == 1, "duplicated steps"
+    assert {k[:3] for k in keys} == RUNS
+    done = Counter(map(run_key, rows(logdir / "runs_done.csv")))
+    assert done == Counter(RUNS), "every run marked done exactly once"
+
+
+def children(pid: int) -> set[int]:
+    """Live child processes of ``pid`` (Linux /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # exited meanwhile
+        if int(fields[1]) == pid:
+            found.add(int(stat.parent.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    """Running, not exited (an unreaped zombie counts as exited)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def launch_until_a_run_is_done(command: list[str], logdir: Path, timeout: float):
+    """Start ``command`` and return its still running process once a run is marked done."""
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout
+    while not rows(logdir / "runs_done.csv"):
+        assert process.poll() is None, "the experiment ended before its first run was recorded"
+        assert time.monotonic() < deadline, "no run finished in time"
+        time.sleep(0.05)
+    return process
+
+
+@dataclass
+class Killed:
+    """What the killed first launch left behind, and the rerun's output."""
+
+    logdir: Path
+    done: list[dict[str, str]]  # runs_done.csv at the kill
+    results: list[dict[str, str]]  # results.csv at the kill
+    models: dict[Path, int]  # finetuned model -> mtime at the kill
+    orphans_left: set[int]  # the killed driver's workers still running 5 s after the kill
+    rerun_stdout: str
+
+
+def kill_then_rerun(logdir: Path, *extra: str) -> Killed:
+    """Launch the tiny grid (``ARGS`` + ``extra``), SIGKILL it once a run is done, rerun the
+    same command to the end."""
+    command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, *extra, "--logdir", str(logdir)]
+    first = launch_until_a_run_is_done(command, logdir, timeout=300)
+    workers = children(first.pid)
+    first.send_signal(signal.SIGKILL)
+    first.wait()
+    done, results = rows(logdir / "runs_done.csv"), rows(logdir / "results.csv")
+    models = {path: path.stat().st_mtime_ns for path in (logdir / "runs").glob("*/model.zip")}
+    deadline = time.monotonic() + 5
+    while any(map(alive, workers)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    orphans = set(filter(alive, workers))
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    return Killed(logdir, done, results, models, orphans, rerun.stdout)
