@@ -3,7 +3,9 @@
 On expert episodes of the run's task, on layouts no training or evaluation episode used
 (seeds from :data:`HELD_OUT_SEED`), with the run's instruction:
 
-1. **reward head**: its prediction against the env's reward at every posterior state;
+1. **reward head**: its prediction against the env's reward at every posterior state (and, to
+   tell a head that cannot fit from one that never saw such states, the same on the run's own
+   last episodes from its replay);
 2. **value**: the critic along the episode (times the actor's reward scale, so it is in reward
    units) against the real discounted return-to-go (the expert's, so a higher bar than the
    agent's own policy; what matters is whether the critic ranks states alike);
@@ -54,6 +56,9 @@ class Diagnosis:
     reward_rmse: float
     reward_std: float  # of the real reward: what an RMSE compares with
     reward_correlation: float
+    own_reward_rmse: float  # the same three on the run's own last episodes
+    own_reward_std: float
+    own_reward_correlation: float
     value_correlation: float
     value_to_return: float  # mean critic value (reward units) / mean real return-to-go
     imagined_correlation: float
@@ -68,6 +73,9 @@ class Diagnosis:
              f"{self.expert_success:.2f}"),
             ("reward head: RMSE / std of reward, correlation",
              f"{self.reward_rmse:.3f} / {self.reward_std:.3f}, {self.reward_correlation:.2f}"),
+            ("reward head on the run's own last episodes: the same",
+             f"{self.own_reward_rmse:.3f} / {self.own_reward_std:.3f}, "
+             f"{self.own_reward_correlation:.2f}"),
             ("critic vs real return-to-go: correlation, scale ratio",
              f"{self.value_correlation:.2f}, {self.value_to_return:.2f}"),
             ("imagined vs real H-step reward sums: RMSE / std, correlation",
@@ -165,16 +173,35 @@ def _episode_checks(agent: MWMAgent, episode: dict[str, np.ndarray]) -> dict[str
     }
 
 
+def _episode_files(replay_dir: Path) -> list[Path]:
+    """A run's replay episodes in the order they were played (temporary files skipped)."""
+    found = [(int(m[1]), p) for p in replay_dir.glob("*.npz") if (m := FILE_NAME.fullmatch(p.name))]
+    return [path for _, path in sorted(found)]
+
+
+def recent_episodes(replay_dir: Path, count: int) -> list[dict[str, np.ndarray]]:
+    """The run's last ``count`` episodes, as the replay stores them."""
+    episodes = []
+    for path in _episode_files(replay_dir)[-count:]:
+        with np.load(path, allow_pickle=False) as data:
+            episode = {key: data[key] for key in data.files}
+        episode.pop("instruction", None)  # the text; its embedding is what the agent sees
+        episodes.append(episode)
+    return episodes
+
+
+def _rewards(checks: list[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """The real and the predicted rewards of checked episodes, entry 0 (the reset, where no
+    reward was received) left out."""
+    real = np.concatenate([c["reward"][1:] for c in checks])
+    return real, np.concatenate([c["predicted_reward"][1:] for c in checks])
+
+
 def action_saturation(replay_dir: Path, prefill: int, parts: int = 4) -> tuple[list, list]:
     """Per ``parts`` consecutive slices of the run's episodes (random prefill steps dropped):
     the share of action components with ``|a| > SATURATED``, and their histogram."""
-    files = sorted(
-        (int(m[1]), path)
-        for path in replay_dir.glob("*.npz")
-        if (m := FILE_NAME.fullmatch(path.name))
-    )
     actions, seen = [], 0
-    for _, path in files:
+    for path in _episode_files(replay_dir):
         with np.load(path) as episode:
             action = episode["action"][1:]  # entry 0 is the reset's placeholder
         keep = action[max(prefill - seen, 0) :]
@@ -221,9 +248,9 @@ def diagnose(
     agent.eval()
     checks = [_episode_checks(agent, episode) for episode in recorded]
     joined = {key: np.concatenate([c[key] for c in checks]) for key in checks[0]}
-    # entry 0 of an episode is its reset: no reward was received there
-    real_reward = np.concatenate([c["reward"][1:] for c in checks])
-    head_reward = np.concatenate([c["predicted_reward"][1:] for c in checks])
+    real_reward, head_reward = _rewards(checks)
+    own = [_episode_checks(agent, e) for e in recent_episodes(logdir / "replay", episodes)]
+    own_real, own_head = _rewards(own)
     shares, histograms = action_saturation(logdir / "replay", config.prefill)
     return Diagnosis(
         env_id=env_id,
@@ -233,6 +260,9 @@ def diagnose(
         reward_rmse=_rmse(head_reward, real_reward),
         reward_std=float(real_reward.std()),
         reward_correlation=_correlation(head_reward, real_reward),
+        own_reward_rmse=_rmse(own_head, own_real),
+        own_reward_std=float(own_real.std()),
+        own_reward_correlation=_correlation(own_head, own_real),
         value_correlation=_correlation(joined["value"], joined["return_to_go"]),
         value_to_return=float(joined["value"].mean() / joined["return_to_go"].mean()),
         imagined_correlation=_correlation(joined["imagined_sum"], joined["real_sum"]),

@@ -42,7 +42,7 @@ def test_a_task_run_is_diagnosed_through_the_cli(tmp_path, capsys):
     assert saved["env_id"] == "LampReachTarget-v0" and saved["expert_episodes"] == 2
     episode = saved["curves"]["episode"]
     assert len(episode["reward"]) == len(episode["value"]) == 13  # 12 steps + the reset
-    for key in ("reward_rmse", "reward_std", "imagined_rmse", "value_to_return"):
+    for key in ("reward_rmse", "reward_std", "own_reward_rmse", "imagined_rmse", "value_to_return"):
         assert np.isfinite(saved[key]), key
     # tiny's prefill is 20 steps: two of the three 12-step episodes hold policy actions
     shares = saved["action_saturation"]
