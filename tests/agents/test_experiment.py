@@ -26,6 +26,8 @@ from tests.agents.grid_helpers import (
     run_key,
 )
 
+pytestmark = pytest.mark.xdist_group("tiny_grid")  # one worker builds the shared grid
+
 
 @pytest.fixture(scope="module")
 def killed(killed_local_grid) -> Killed:

@@ -19,6 +19,7 @@ from tests.agents.grid_helpers import (
 )
 
 pytest.importorskip("ray")
+pytestmark = pytest.mark.xdist_group("tiny_grid")  # shares the local tiny grid
 
 
 @pytest.fixture(scope="module")
