@@ -86,11 +86,11 @@ class Killed:
     rerun_stdout: str
 
 
-def kill_then_rerun(logdir: Path, *extra: str) -> Killed:
+def kill_then_rerun(logdir: Path, *extra: str, first_run_within: float = 180) -> Killed:
     """Launch the tiny grid (``ARGS`` + ``extra``), SIGKILL it once a run is done, rerun the
     same command to the end."""
     command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, *extra, "--logdir", str(logdir)]
-    first = launch_until_a_run_is_done(command, logdir, timeout=300)
+    first = launch_until_a_run_is_done(command, logdir, timeout=first_run_within)
     workers = children(first.pid)
     first.send_signal(signal.SIGKILL)
     first.wait()

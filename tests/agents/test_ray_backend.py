@@ -25,7 +25,7 @@ pytestmark = pytest.mark.xdist_group("tiny_grid")  # shares the local tiny grid
 @pytest.fixture(scope="module")
 def killed_ray_grid(tmp_path_factory):
     """The tiny grid on a local Ray instance, its driver SIGKILLed once a run is done, rerun."""
-    return kill_then_rerun(tmp_path_factory.mktemp("ray"), "--backend", "ray")
+    return kill_then_rerun(tmp_path_factory.mktemp("ray"), "--backend", "ray", first_run_within=300)
 
 
 def summary_shape(logdir):
