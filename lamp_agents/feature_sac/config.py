@@ -32,6 +32,7 @@ class FeatureSACConfig:
     n_envs: int = 1
     max_episode_steps: int = 150  # the envs' own episode length
     eval_episodes: int = 20  # greedy episodes on layouts no training episode used
+    eval_envs: int = 20  # of those, how many run side by side (one encoder batch per step)
     # Pretraining's novelty term on the features (see lamp_agents.feature_sac.novelty).
     novelty: str = "p2e"  # "p2e" (ensemble disagreement) or "rnd"
     novelty_members: int = 5
@@ -44,7 +45,8 @@ class FeatureSACConfig:
     def __post_init__(self) -> None:
         """Refuse values SB3 would take and fail on much later (or silently misuse)."""
         positive = ("lang_dim", "buffer_size", "batch_size", "train_freq", "gradient_steps",
-                    "n_envs", "max_episode_steps", "eval_episodes", "novelty_members")  # fmt: skip
+                    "n_envs", "max_episode_steps", "eval_episodes", "eval_envs",
+                    "novelty_members")  # fmt: skip
         for name in positive:
             if not isinstance(getattr(self, name), int) or getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
@@ -106,6 +108,7 @@ PRESETS: dict[str, FeatureSACConfig] = {
         novelty_members=2,
         novelty_hidden=(32,),
         eval_episodes=2,
+        eval_envs=2,
     ),
 }
 

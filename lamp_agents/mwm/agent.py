@@ -181,7 +181,9 @@ class MWMAgent(nn.Module):
             return data[self.config.state_key].float()
         return torch.cat([data[self.config.state_key], data[self.config.lang_key]], -1).float()
 
-    def _lang(self, data: Mapping[str, torch.Tensor]) -> torch.Tensor | None:
+    def instruction_embedding(self, data: Mapping[str, torch.Tensor]) -> torch.Tensor | None:
+        """The batch's instruction embeddings (what the actor and critic are conditioned on),
+        ``None`` for an agent without language."""
         return data[self.config.lang_key].float() if self.lang_dim else None
 
     def training_reward(self, data: Mapping[str, torch.Tensor]) -> torch.Tensor:
@@ -246,7 +248,7 @@ class MWMAgent(nn.Module):
                     RSSM.feat(post), post["stoch"], data["action"].float()
                 )
         start = {k: v.flatten(0, 1) for k, v in post.items()}
-        lang = self._lang(data)
+        lang = self.instruction_embedding(data)
         lang = None if lang is None else lang.flatten(0, 1)
         with self.autocast(), frozen(self.explorer):
             metrics |= self.actor_critic.update(
@@ -287,7 +289,7 @@ class MWMAgent(nn.Module):
         with self.autocast():
             embed = self.world_model.encoder(tokens)
             post, _ = self.world_model.rssm.obs_step(rssm_state, prev_action, embed, is_first)
-            lang = self._lang(data)
+            lang = self.instruction_embedding(data)
             inputs = self.actor_critic.inputs(RSSM.feat(post), None if lang is None else lang[:, 0])
             policy = self.actor_critic.actor(inputs)
         action = (policy.rsample() if explore else policy.mode()).float()

@@ -145,10 +145,9 @@ def _episode_checks(agent: MWMAgent, episode: dict[str, np.ndarray]) -> dict[str
     data = agent.to_torch(whole.sample(1, length))
     tokens = agent.tokens(data["images"], data["mae_state"])
     with agent.autocast():
-        embed = wm.encoder(tokens.flatten(0, 1)).unflatten(0, tokens.shape[:2])
-        post, _ = wm.rssm.observe(embed, data["action"].float(), data["is_first"].bool())
+        post, _ = wm.posterior(tokens, data["action"].float(), data["is_first"].bool())
         feat = RSSM.feat(post)[0]
-        lang = agent._lang(data)
+        lang = agent.instruction_embedding(data)
         inputs = ac.inputs(feat, None if lang is None else lang[0])
         value = ac.critic(inputs).squeeze(-1).float() * ac.reward_norm.mag
         predicted = wm.reward(feat)

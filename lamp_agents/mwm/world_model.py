@@ -204,6 +204,14 @@ class WorldModel(nn.Module):
         """Probability that the episode continues after this state (not terminal)."""
         return torch.sigmoid(self.discount_head(feat).squeeze(-1).float())
 
+    def posterior(
+        self, tokens: torch.Tensor, action: torch.Tensor, is_first: torch.Tensor
+    ) -> tuple[State, State]:
+        """Posterior and prior states of ``[B, T]`` sequences of MAE tokens and actions."""
+        frames = tokens.flatten(0, 1)
+        embed = chunked(self.encoder, frames, chunk=self.config.frame_chunk)
+        return self.rssm.observe(embed.unflatten(0, tokens.shape[:2]), action, is_first)
+
     def loss(
         self,
         tokens: torch.Tensor,
@@ -216,8 +224,7 @@ class WorldModel(nn.Module):
         """The world-model loss on ``[B, T]`` sequences; returns the posteriors for imagination."""
         c = self.config
         frames = tokens.flatten(0, 1)
-        embed = chunked(self.encoder, frames, chunk=c.frame_chunk).unflatten(0, tokens.shape[:2])
-        post, prior = self.rssm.observe(embed, action, is_first)
+        post, prior = self.posterior(tokens, action, is_first)
         feat = self.rssm.feat(post)
         feature_loss = chunked(
             self._feature_error, feat.flatten(0, 1), frames, chunk=c.frame_chunk

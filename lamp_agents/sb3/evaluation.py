@@ -27,21 +27,32 @@ def evaluate(
     agent: BaseAlgorithm, venv: VecEnv, episodes: int, seed_base: int = EVAL_SEED_BASE
 ) -> dict[str, float]:
     """Greedy success rate, mean return and mean ``info["eval_reward"]`` sum (the pretraining
-    env's reach-and-grasp score; 0 on tasks) over ``episodes`` layouts ``seed_base + i``."""
-    if venv.num_envs != 1:
-        raise ValueError("evaluate() runs one episode at a time: pass a 1-env VecEnv")
+    env's reach-and-grasp score; 0 on tasks) over ``episodes`` layouts ``seed_base + i``.
+
+    The layouts run in waves of ``venv.num_envs`` side by side, so the encoders and the policy
+    see one batch per step instead of one frame: episode ``i`` is layout ``seed_base + i``
+    whatever the number of envs, and a sub-env whose episode ended waits (its auto-reset
+    episode is not counted) until the wave's last episode ends.
+    """
+    if episodes <= 0:
+        raise ValueError(f"episodes must be positive, got {episodes}")
     successes, returns, eval_returns = [], [], []
-    for episode in range(episodes):
-        venv.seed(seed_base + episode)
-        obs, total, eval_total, done = venv.reset(), 0.0, 0.0, False
-        while not done:
+    for first in range(0, episodes, venv.num_envs):
+        wave = min(venv.num_envs, episodes - first)
+        venv.seed(seed_base + first)
+        obs = venv.reset()
+        totals, eval_totals = np.zeros(venv.num_envs), np.zeros(venv.num_envs)
+        running = np.arange(venv.num_envs) < wave
+        while running.any():
             action, _ = agent.predict(obs, deterministic=True)
-            obs, reward, dones, infos = venv.step(action)
-            total, done = total + float(reward[0]), bool(dones[0])
-            eval_total += float(infos[0].get("eval_reward", 0.0))
-        successes.append(float(infos[0].get("is_success", False)))
-        returns.append(total)
-        eval_returns.append(eval_total)
+            obs, rewards, dones, infos = venv.step(action)
+            totals += np.where(running, rewards, 0.0)
+            eval_totals += running * np.array([i.get("eval_reward", 0.0) for i in infos], float)
+            for i in np.flatnonzero(running & dones):
+                successes.append(float(infos[i].get("is_success", False)))
+                returns.append(totals[i])
+                eval_returns.append(eval_totals[i])
+                running[i] = False
     return {
         "success_rate": float(np.mean(successes)),
         "return": float(np.mean(returns)),

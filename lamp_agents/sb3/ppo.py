@@ -41,6 +41,7 @@ class PPOConfig:
     image_size: int = 64
     max_episode_steps: int = 150
     eval_episodes: int = 20
+    eval_envs: int = 20  # evaluation episodes run side by side (one batch per step)
 
     def ppo_kwargs(self) -> dict[str, Any]:
         return {
@@ -58,7 +59,8 @@ class PPOConfig:
 
 PRESETS: dict[str, PPOConfig] = {
     "default": PPOConfig(),
-    "tiny": PPOConfig(n_steps=16, batch_size=16, n_epochs=1, image_size=36, eval_episodes=2),
+    "tiny": PPOConfig(n_steps=16, batch_size=16, n_epochs=1, image_size=36, eval_episodes=2,
+                      eval_envs=2),
 }
 
 
@@ -84,8 +86,12 @@ def _learn(
     return agent
 
 
-def _task_venv(env_id: str, config: PPOConfig, model: RewardModel, seed: int) -> VecEnv:
-    return make_instructed_venv(env_id, model, seed=seed, env_kwargs=config.env_kwargs())
+def _task_venv(
+    env_id: str, config: PPOConfig, model: RewardModel, seed: int, n_envs: int = 1
+) -> VecEnv:
+    return make_instructed_venv(
+        env_id, model, n_envs=n_envs, seed=seed, env_kwargs=config.env_kwargs()
+    )
 
 
 def pretrain(
@@ -103,7 +109,7 @@ def pretrain(
         prompt_style=prompt_style, image_size=config.image_size, seed=seed, env_kwargs=env_kwargs,
     )  # fmt: skip
     eval_venv = make_vec_env(
-        lamp_envs.PRETRAIN_ENV_ID, n_envs=1, seed=EVAL_SEED_BASE,
+        lamp_envs.PRETRAIN_ENV_ID, n_envs=config.eval_envs, seed=EVAL_SEED_BASE,
         env_kwargs={"image_size": config.image_size, **env_kwargs},
     )  # fmt: skip
     eval_venv = LanguageRewardVecWrapper(eval_venv, model, prompt_style=prompt_style, seed=seed)
@@ -121,7 +127,7 @@ def train(
 ) -> PPO:  # fmt: skip
     """From scratch (every part trained), or finetuning ``pretrained`` (its ``model.zip``) with
     the critic's body frozen, conditioned on the task's first instruction."""
-    eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE)
+    eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_envs)
     if pretrained is None:
         agent = PPO(
             "MultiInputPolicy", _task_venv(env_id, config, model, seed), seed=seed,

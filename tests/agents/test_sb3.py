@@ -21,6 +21,7 @@ from lamp_agents.sb3 import (
     make_instructed_venv,
     make_pretrain_venv,
 )
+from lamp_agents.sb3.evaluation import evaluate
 from lamp_rewards import LANG_KEY, load_reward_model
 
 SIZE = 36  # the smallest size both SB3's NatureCNN and RND's convnets take
@@ -207,3 +208,30 @@ def test_mismatched_checkpoint_is_refused(pretrained):
     assert "'lang_embedding': checkpoint (384,)" in str(error.value)
     with pytest.raises(ValueError, match="image_front"):
         finetune(path, "LampReachTarget-v0", total_timesteps=0, env_kwargs={"image_size": 48})
+
+
+# --- evaluation ---------------------------------------------------------------------------
+
+
+class StatePolicy:
+    """A deterministic policy of the observation (SB3's ``predict``): each layout gives its own
+    return, so evaluations over different layouts would disagree."""
+
+    def predict(self, obs, deterministic=True):
+        state = np.asarray(obs["state"], np.float32)
+        return np.tanh(state[:, :4] * 3.0 - 0.5), None
+
+
+@pytest.mark.parametrize("n_envs", [2, 3])
+def test_evaluation_in_waves_of_envs_scores_the_same_layouts_as_one_env(n_envs):
+    episodes = 5  # not a multiple of either: the last wave leaves sub-envs idle
+    one = evaluate(StatePolicy(), reach_venv(1, max_episode_steps=6), episodes, seed_base=77)
+    many = evaluate(StatePolicy(), reach_venv(n_envs, max_episode_steps=6), episodes, seed_base=77)
+    assert many == pytest.approx(one, rel=1e-5)
+    other = evaluate(StatePolicy(), reach_venv(n_envs, max_episode_steps=6), episodes, seed_base=78)
+    assert other["return"] != pytest.approx(one["return"], rel=1e-5)  # the layouts matter
+
+
+def test_evaluation_refuses_no_episodes():
+    with pytest.raises(ValueError, match="episodes must be positive"):
+        evaluate(StatePolicy(), reach_venv(1, max_episode_steps=6), 0)
