@@ -20,6 +20,7 @@ from typing import Any
 
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.experiment.driver import BACKENDS
+from lamp_agents.experiment.stats import BOOTSTRAP_REPS
 from lamp_agents.locks import LogdirInUse
 from lamp_envs import PRETRAIN_ENV_ID
 from lamp_rewards import DEFAULT_PROMPT_STYLE
@@ -57,6 +58,14 @@ def device_name(text: str) -> str:
         return check_device(text)
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _bootstrap_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--bootstrap-reps", type=positive_int, default=BOOTSTRAP_REPS, metavar="N",
+        help="bootstrap samples per 95%% interval of the summary and figures "
+        f"(default {BOOTSTRAP_REPS}; fewer: faster, coarser intervals)",
+    )  # fmt: skip
 
 
 def _named_paths(pairs: Sequence[str]) -> dict[str, str]:
@@ -103,16 +112,19 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     except (ValueError, OSError) as error:  # OSError: a logdir that is a file, or unwritable
         parser.error(str(error))  # exits with status 2 and the message (valid names included)
     print(f"{len(done)} run(s) finished in this call")
-    return _draw([args.logdir], parser)
+    return _draw([args.logdir], parser, args.bootstrap_reps)
 
 
-def _draw(logdirs: list[str], parser: argparse.ArgumentParser, **run_figure: Any) -> int:
-    """An experiment logdir's summary, table and figures, or one figure of run logdirs."""
+def _draw(
+    logdirs: list[str], parser: argparse.ArgumentParser, reps: int, **run_figure: Any
+) -> int:
+    """An experiment logdir's summary, table and figures (``reps`` bootstrap samples per
+    interval), or one figure of run logdirs."""
     from lamp_agents.plots import is_experiment_logdir, plot_runs, report
 
     try:
         if len(logdirs) == 1 and is_experiment_logdir(logdirs[0]):
-            table, files = report(logdirs[0])
+            table, files = report(logdirs[0], reps)
             print(table)
         else:
             files = [plot_runs(logdirs, **run_figure)]
@@ -267,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--finetune-steps", type=positive_int, help="override the preset's")
     exp.add_argument("--eval-every", type=positive_int, help="override the preset's")
     exp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _bootstrap_argument(exp)
     exp.set_defaults(handler=lambda args: _experiment(args, exp))
 
     plot = sub.add_parser(
@@ -284,9 +297,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--out", default="curves.png", help="the runs' figure (PNG)")
     plot.add_argument("--window", type=positive_int, default=5, help="episodes per average")
     plot.add_argument("--title", help="the runs' figure's title")
+    _bootstrap_argument(plot)
     plot.set_defaults(
         handler=lambda args: _draw(
-            [args.logdir] if args.logdir else args.logdirs, plot,
+            [args.logdir] if args.logdir else args.logdirs, plot, args.bootstrap_reps,
             out=args.out, window=args.window, title=args.title,
         )
     )  # fmt: skip

@@ -128,6 +128,7 @@ def summarize(logdir: str | Path, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> 
         "runs": runs,
         "arms": arms,
         "probability_of_improvement": improvement,
+        "bootstrap_reps": reps,
     }
     (logdir / SUMMARY_FILE).write_text(json.dumps(summary, indent=1) + "\n")
     return summary

@@ -13,9 +13,10 @@ from pathlib import Path
 from lamp_agents.cli import main
 
 TASK = "LampReachTarget-v0"
+FEW_REPS = ["--bootstrap-reps", "100"]  # coarse intervals, in a second instead of ten
 RUNS = {("scratch", TASK, "0"), ("lamp", TASK, "0")}
 ARGS = ["experiment", "--preset", "tiny", "--tasks", TASK, "--arms", "scratch", "lamp"]
-ARGS += ["--seeds", "0", "--workers", "2", "--no-progress"]
+ARGS += ["--seeds", "0", "--workers", "2", "--no-progress", *FEW_REPS]
 
 
 def rows(path: Path) -> list[dict[str, str]]:

@@ -17,6 +17,7 @@ from lamp_agents.cli import build_parser, main
 from lamp_agents.experiment import ARMS, TASK_IDS, get_preset, make_grid
 from tests.agents.grid_helpers import (
     ARGS,
+    FEW_REPS,
     RUNS,
     TASK,
     Killed,
@@ -77,6 +78,7 @@ def test_tiny_grid_writes_curves_summary_figures_and_models(logdir, killed):
         assert low <= stats["iqm_success_auc"] <= high
     improvement = summary["probability_of_improvement"]["lamp>scratch"]
     assert improvement["ci95"][0] <= improvement["p"] <= improvement["ci95"][1]
+    assert summary["bootstrap_reps"] == 100
     assert "| lamp>scratch |" in (logdir / "final_success.md").read_text()
     assert "IQM success AUC" in killed.rerun_stdout
     assert (logdir / "pretrain" / "lamp_seed0" / "model.zip").exists()
@@ -91,6 +93,15 @@ def test_rerun_skips_finished_runs(logdir, capsys):
     run_cli(logdir)
     assert "0 run(s) finished" in capsys.readouterr().out
     assert {path: path.stat().st_mtime_ns for path in kept} == before
+
+
+def test_plot_redraws_the_summary_with_the_bootstrap_samples_asked_for(logdir, capsys):
+    assert main(["plot", "--logdir", str(logdir), "--bootstrap-reps", "50"]) == 0
+    assert "IQM success AUC" in capsys.readouterr().out
+    summary = json.loads((logdir / "summary.json").read_text())
+    assert summary["bootstrap_reps"] == 50
+    low, high = summary["arms"]["lamp"]["ci95"]
+    assert low <= summary["arms"]["lamp"]["iqm_success_auc"] <= high
 
 
 def test_unfinished_run_restarts_cleanly(logdir, capsys):
@@ -117,7 +128,7 @@ def test_unfinished_run_restarts_cleanly(logdir, capsys):
 def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
     argv = ["experiment", "--preset", "tiny", "--arms", "scratch", "lamp", "lamp",
             "--prompt-styles", "2", "6", "--seeds", "0", "0", "--workers", "0", "--no-progress",
-            "--logdir", str(tmp_path)]  # fmt: skip
+            *FEW_REPS, "--logdir", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
     assert "3 run(s) finished" in capsys.readouterr().out  # repeated names count once
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -157,7 +168,7 @@ def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys)
 @pytest.mark.parametrize(("agent", "arm"), [("ppo", "lamp"), ("mwm", "lamp")])
 def test_the_same_grid_runs_on_the_other_agents(agent, arm, tmp_path, capsys):
     argv = ["experiment", "--agent", agent, "--preset", "tiny", "--arms", "scratch", arm,
-            "--workers", "0", "--no-progress", "--logdir", str(tmp_path)]  # fmt: skip
+            "--workers", "0", "--no-progress", *FEW_REPS, "--logdir", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
     assert "2 run(s) finished" in capsys.readouterr().out
     summary = json.loads((tmp_path / "summary.json").read_text())
