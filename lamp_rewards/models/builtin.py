@@ -18,6 +18,7 @@ Only ``F``, the projection and ``G`` are in the shipped weights
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import pickle
 import zipfile
@@ -117,6 +118,13 @@ class MiniLM:
         self.model = AutoModel.from_pretrained(str(folder), local_files_only=True)
         self.model.to(device).eval().requires_grad_(False)
 
+    @staticmethod
+    @functools.lru_cache(maxsize=4)
+    def shared(device: torch.device) -> MiniLM:
+        """One frozen MiniLM per process and device, for every built-in model there (loading
+        it takes about 2 s; each run of a worker would load it again)."""
+        return MiniLM(device)
+
     def __call__(self, texts: Sequence[str]) -> torch.Tensor:
         """``[N, 384]`` unit-norm sentence embeddings (float32)."""
         tokens = self.tokenizer(
@@ -153,7 +161,7 @@ class BuiltinRewardModel(RewardModel):
     def text_encoder(self) -> MiniLM:
         """MiniLM, loaded on first use: scoring cached embeddings never needs it."""
         if self._text_encoder is None:
-            self._text_encoder = MiniLM(self.device)
+            self._text_encoder = MiniLM.shared(self.device)
         return self._text_encoder
 
     def _encode_frames(self, pixels: torch.Tensor) -> torch.Tensor:

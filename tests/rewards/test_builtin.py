@@ -97,3 +97,12 @@ def test_bf16_is_used_by_default_only_where_the_cpu_has_it_natively() -> None:
     features = default.encode_frames(frames)
     torch.testing.assert_close(features, twin.encode_frames(frames), rtol=0, atol=0)
     assert not torch.equal(features, other.encode_frames(frames))  # bf16 rounds differently
+
+
+def test_built_in_models_of_a_process_share_one_frozen_text_encoder() -> None:
+    first, second = load_reward_model(), load_reward_model()
+    assert first is not second  # each model keeps its own caches
+    assert first.text_encoder is second.text_encoder
+    assert not any(p.requires_grad for p in first.text_encoder.model.parameters())
+    texts = ["reach the red target", "push the button"]
+    assert torch.equal(first.encode_text(texts), second.encode_text(texts))
