@@ -9,12 +9,3 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="session")
-def killed_local_grid(tmp_path_factory):
-    """The tiny grid on the local backend, killed once a run is done and rerun to the end:
-    shared by the experiment tests and the Ray tests (which compare their files with it)."""
-    from tests.agents.grid_helpers import kill_then_rerun
-
-    return kill_then_rerun(tmp_path_factory.mktemp("experiment"))

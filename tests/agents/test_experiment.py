@@ -22,17 +22,20 @@ from tests.agents.grid_helpers import (
     TASK,
     Killed,
     assert_one_curve_per_run,
+    kill_then_rerun,
     rows,
     run_cli,
     run_key,
 )
 
-pytestmark = pytest.mark.xdist_group("tiny_grid")  # one worker builds the shared grid
+# The tests on the module's killed grid run in one worker, in order (it builds the grid once).
+on_the_grid = pytest.mark.xdist_group("tiny_grid")
 
 
 @pytest.fixture(scope="module")
-def killed(killed_local_grid) -> Killed:
-    return killed_local_grid
+def killed(tmp_path_factory) -> Killed:
+    """The tiny grid on the local backend, killed once a run is done and rerun to the end."""
+    return kill_then_rerun(tmp_path_factory.mktemp("experiment"))
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +43,7 @@ def logdir(killed) -> Path:
     return killed.logdir
 
 
+@on_the_grid
 def test_sigkill_then_rerun_completes_every_run_once(killed):
     assert 1 <= len(killed.done) < len(RUNS), "killed mid-experiment"
     assert not killed.orphans_left, "the killed driver's workers exited with it"
@@ -56,6 +60,7 @@ def test_sigkill_then_rerun_completes_every_run_once(killed):
         assert path.stat().st_mtime_ns == mtime
 
 
+@on_the_grid
 def test_tiny_grid_writes_curves_summary_figures_and_models(logdir, killed):
     results = rows(logdir / "results.csv")
     assert list(results[0]) == ["arm", "task", "seed", "step", "success_rate", "return"]
@@ -86,6 +91,7 @@ def test_tiny_grid_writes_curves_summary_figures_and_models(logdir, killed):
         assert (logdir / "runs" / f"{arm}_{task}_seed{seed}" / "model.zip").exists()
 
 
+@on_the_grid
 def test_rerun_skips_finished_runs(logdir, capsys):
     """Nothing is retrained, rewritten or refilmed."""
     kept = [logdir / "results.csv", logdir / "runs_done.csv", *logdir.glob("*/*/model.zip")]
@@ -95,6 +101,7 @@ def test_rerun_skips_finished_runs(logdir, capsys):
     assert {path: path.stat().st_mtime_ns for path in kept} == before
 
 
+@on_the_grid
 def test_plot_redraws_the_summary_with_the_bootstrap_samples_asked_for(logdir, capsys):
     assert main(["plot", "--logdir", str(logdir), "--bootstrap-reps", "50"]) == 0
     assert "IQM success AUC" in capsys.readouterr().out
@@ -104,6 +111,7 @@ def test_plot_redraws_the_summary_with_the_bootstrap_samples_asked_for(logdir, c
     assert low <= summary["arms"]["lamp"]["iqm_success_auc"] <= high
 
 
+@on_the_grid
 def test_unfinished_run_restarts_cleanly(logdir, capsys):
     """A run with rows but no done mark (as a kill mid-run leaves it) is redone without
     duplicated rows, from the reused pretraining."""
@@ -207,6 +215,7 @@ def test_a_logdir_that_is_a_file_is_a_usage_error(tmp_path, capsys):
     assert "is a file, not a folder" in capsys.readouterr().err
 
 
+@on_the_grid
 def test_a_logdir_refuses_another_configuration(logdir, capsys):
     before = (logdir / "results.csv").read_text()
     with pytest.raises(SystemExit) as exit_info:

@@ -19,7 +19,7 @@ from tests.agents.grid_helpers import (
 )
 
 pytest.importorskip("ray")
-pytestmark = pytest.mark.xdist_group("tiny_grid")  # shares the local tiny grid
+pytestmark = pytest.mark.xdist_group("ray_grid")  # one worker builds the module's grid
 
 
 @pytest.fixture(scope="module")
@@ -41,12 +41,14 @@ def test_a_killed_ray_driver_resumes_with_every_run_once(killed_ray_grid):
     assert_one_curve_per_run(killed_ray_grid.logdir)
 
 
-def test_the_tiny_grid_on_ray_gives_the_local_backends_files(
-    killed_ray_grid, killed_local_grid, capsys
-):
+def test_the_tiny_grid_on_ray_gives_the_local_backends_files(killed_ray_grid, capsys):
     ray_dir = killed_ray_grid.logdir
-    assert summary_shape(ray_dir) == summary_shape(killed_local_grid.logdir)
-    assert summary_shape(ray_dir)[0] == RUNS
+    runs, keys, arms = summary_shape(ray_dir)
+    assert runs == RUNS
+    assert keys == {"score", "tasks", "runs", "arms", "probability_of_improvement",
+                    "bootstrap_reps"}  # fmt: skip
+    assert arms == {arm: {"iqm_success_auc", "ci95", "final_success_mean", "runs"}
+                    for arm in ("scratch", "lamp")}  # fmt: skip
     for name in ("finetune_curves.png", "sample_efficiency.png", "pretrain_curves.png"):
         assert (ray_dir / name).stat().st_size > 10_000
     done = rows(ray_dir / "runs_done.csv")
