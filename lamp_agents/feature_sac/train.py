@@ -164,6 +164,7 @@ def _learn(
     try:
         agent.learn(total_timesteps=steps, callback=CallbackList([curve, *extra]))
     finally:
+        eval_venv.close()  # its pybullet clients (20 sub-envs): a worker runs many units
         if close is not None:
             close()
     with replacing(logdir / MODEL_FILE) as tmp:

@@ -59,8 +59,9 @@ class PPOConfig:
 
 PRESETS: dict[str, PPOConfig] = {
     "default": PPOConfig(),
-    "tiny": PPOConfig(n_steps=16, batch_size=16, n_epochs=1, image_size=36, eval_episodes=2,
-                      eval_envs=2),
+    "tiny": PPOConfig(
+        n_steps=16, batch_size=16, n_epochs=1, image_size=36, eval_episodes=2, eval_envs=2
+    ),
 }
 
 
@@ -80,7 +81,10 @@ def _learn(
     callbacks: Sequence[BaseCallback],
 ) -> PPO:
     curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
-    agent.learn(total_timesteps=steps, callback=CallbackList([curve, *callbacks]))
+    try:
+        agent.learn(total_timesteps=steps, callback=CallbackList([curve, *callbacks]))
+    finally:
+        eval_venv.close()  # its pybullet clients: a worker runs many units
     with replacing(folder / MODEL_FILE) as tmp:
         agent.save(tmp)
     return agent
@@ -136,11 +140,14 @@ def train(
         )  # fmt: skip
         return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
     curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
-    agent = finetune(
-        pretrained / MODEL_FILE, env_id, total_timesteps=steps, probe_critic=True,
-        seed=seed, model=model, env_kwargs=config.env_kwargs(), device=device,
-        callback=CallbackList([curve, *callbacks]), **config.ppo_kwargs(),
-    )  # fmt: skip
+    try:
+        agent = finetune(
+            pretrained / MODEL_FILE, env_id, total_timesteps=steps, probe_critic=True,
+            seed=seed, model=model, env_kwargs=config.env_kwargs(), device=device,
+            callback=CallbackList([curve, *callbacks]), **config.ppo_kwargs(),
+        )  # fmt: skip
+    finally:
+        eval_venv.close()
     with replacing(folder / MODEL_FILE) as tmp:
         agent.save(tmp)
     return agent

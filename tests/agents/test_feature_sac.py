@@ -243,3 +243,17 @@ def test_a_second_process_on_a_logdir_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "file")])
     assert "is a file, not a folder" in capsys.readouterr().err
+
+
+def open_simulators() -> int:
+    import pybullet
+
+    return sum(pybullet.getConnectionInfo(i)["isConnected"] for i in range(256))
+
+
+def test_a_run_closes_its_evaluation_envs(tmp_path, models):
+    before = open_simulators()
+    config = get_config("tiny", max_episode_steps=10, eval_envs=2)
+    agent = train.train_from_scratch("LampReachTarget-v0", config, 20, tmp_path, progress=False)
+    assert open_simulators() == before + 1  # the agent's own training env, still usable
+    agent.learn(5)
