@@ -2,10 +2,8 @@
 progress bar over the env steps of all of them.
 
 Pretrainings start first; each one's runs are queued as soon as it ends, scratch runs right
-away. Workers are spawned (torch and pybullet start clean), use one torch thread each (more in
-a grid's tail, when fewer units than workers are left: the idle workers' cores are shared out),
-and exit within 0.2 s of a killed driver, so nothing of theirs writes next to a resumed
-experiment.
+away. Workers are spawned (torch and pybullet start clean), use one torch thread each, and exit
+within 0.2 s of a killed driver, so nothing of theirs writes next to a resumed experiment.
 """
 
 from __future__ import annotations
@@ -48,7 +46,6 @@ from lamp_rewards import DEFAULT_PROMPT_STYLE
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended
 STEPS_FILE = ".steps"  # a job's env steps so far, for the driver's progress bar
 REPORT_EVERY = 64  # env steps a job batches before it reports them
-THREADS_FILE = ".threads"  # torch threads per busy worker, set by the local driver
 BACKENDS = ("local", "ray")
 
 
@@ -107,11 +104,10 @@ class StepFile:
 
 
 class _Reporter:
-    """Batches env-step reports for ``sink`` (a bar's ``update``, or a :class:`StepFile`); at
-    each report, takes the torch threads the driver's ``threads_file`` grants, if it has one."""
+    """Batches env-step reports for ``sink`` (a bar's ``update``, or a :class:`StepFile`)."""
 
-    def __init__(self, sink: Callable[[int], object], threads_file: Path | None = None) -> None:
-        self.sink, self.pending, self.threads_file = sink, 0, threads_file
+    def __init__(self, sink: Callable[[int], object]) -> None:
+        self.sink, self.pending = sink, 0
 
     def __call__(self, steps: int) -> None:
         self.pending += steps
@@ -122,21 +118,6 @@ class _Reporter:
         if self.pending:
             self.sink(self.pending)
             self.pending = 0
-        if self.threads_file is not None:
-            import torch
-
-            threads = StepFile.read(self.threads_file)
-            if threads > 0 and threads != torch.get_num_threads():
-                torch.set_num_threads(threads)
-
-
-def share_threads(logdir: Path, workers: int, busy: int) -> int:
-    """Grant each of ``busy`` running units its share of the ``workers`` cores; returns it."""
-    threads = max(1, workers // max(busy, 1))
-    path = logdir / THREADS_FILE
-    if StepFile.read(path) != threads:
-        path.write_text(str(threads))
-    return threads
 
 
 def _fresh(folder: Path) -> Path:
@@ -153,7 +134,7 @@ def pretrain_job(
     """One pretraining, marked done in its folder once it has ended; its env steps go to
     ``sink`` (default: the folder's step file)."""
     folder = _fresh(pretrain_folder(logdir, job))
-    report = _Reporter(sink or StepFile(folder / STEPS_FILE), logdir / THREADS_FILE)
+    report = _Reporter(sink or StepFile(folder / STEPS_FILE))
     spec.runner().pretrain(job, folder, report)
     report.flush()
     (folder / PRETRAINED_MARK).write_text("")
@@ -167,7 +148,7 @@ def train_run(
     start = time.monotonic()
     folder = _fresh(run_folder(logdir, run))
     pretrained = None if run.pretraining is None else pretrain_folder(logdir, run.pretraining)
-    report = _Reporter(sink or StepFile(folder / STEPS_FILE), logdir / THREADS_FILE)
+    report = _Reporter(sink or StepFile(folder / STEPS_FILE))
     spec.runner().train(run, pretrained, folder, report)
     report.flush()
     curve = read_rows(folder / "curve.csv")
@@ -263,7 +244,6 @@ def run_experiment(
         "device": device,
     }
     with own_logdir(logdir):
-        (logdir / THREADS_FILE).unlink(missing_ok=True)  # Ray's units keep one thread
         claim_config(logdir, settings)
         drop_unfinished_rows(logdir)
         done = finished_runs(logdir)
@@ -340,7 +320,6 @@ def _run_in_workers(
         for run in ready:
             submit(run)
         while pending:
-            share_threads(logdir, workers, busy=min(len(pending), workers))
             completed, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             bar.update(sum(StepFile.read(path) for path in counted) - bar.n)
             for future in completed:
@@ -360,7 +339,6 @@ __all__ = [
     "pretrain_folder",
     "pretrain_job",
     "run_experiment",
-    "share_threads",
     "run_folder",
     "train_run",
     "worker_setup",
