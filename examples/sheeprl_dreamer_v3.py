@@ -132,7 +132,7 @@ def main() -> None:
         writer = csv.writer(file)
         writer.writerow(["agent", "step", "return"])
         for label, (steps, returns) in curves.items():
-            writer.writerows([label, int(s), float(r)] for s, r in zip(steps, returns))
+            writer.writerows([label, int(s), float(r)] for s, r in zip(steps, returns, strict=True))
     plot(curves, args.env, args.logdir / "returns.png")
     print(f"wrote {args.logdir / 'returns.csv'} and {args.logdir / 'returns.png'}")
 

@@ -20,6 +20,8 @@ from tests.agents.grid_helpers import (
 
 pytest.importorskip("ray")
 pytestmark = pytest.mark.xdist_group("ray_grid")  # one worker builds the module's grid
+# A local Ray instance or cluster per test, 1-1.5 min each on 2 cores: with -m slow.
+on_a_ray_instance = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +36,7 @@ def summary_shape(logdir):
     return runs, set(summary), {arm: set(v) for arm, v in summary["arms"].items()}
 
 
+@on_a_ray_instance
 def test_a_killed_ray_driver_resumes_with_every_run_once(killed_ray_grid):
     assert 1 <= len(killed_ray_grid.done) < len(RUNS), "killed mid-experiment"
     finished = len(RUNS) - len(killed_ray_grid.done)
@@ -41,6 +44,7 @@ def test_a_killed_ray_driver_resumes_with_every_run_once(killed_ray_grid):
     assert_one_curve_per_run(killed_ray_grid.logdir)
 
 
+@on_a_ray_instance
 def test_the_tiny_grid_on_ray_gives_the_local_backends_files(killed_ray_grid, capsys):
     ray_dir = killed_ray_grid.logdir
     runs, keys, arms = summary_shape(ray_dir)
@@ -69,6 +73,7 @@ def test_a_cuda_experiment_asks_ray_for_one_gpu_per_unit_and_refuses_a_cluster_w
     assert "give --device cuda (Ray picks the GPU)" in capsys.readouterr().err
 
 
+@on_a_ray_instance
 def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
     import ray
     from ray.cluster_utils import Cluster
