@@ -70,6 +70,11 @@ class FeatureSACConfig:
         if not fixed and not str(self.ent_coef).startswith("auto"):
             raise ValueError(f"ent_coef must be positive or 'auto[_INIT]', got {self.ent_coef!r}")
 
+    @property
+    def eval_sub_envs(self) -> int:
+        """Sub-envs of the evaluation venv: no more than it has episodes to run."""
+        return min(self.eval_envs, self.eval_episodes)
+
     def sac_kwargs(self) -> dict[str, Any]:
         """The arguments of ``stable_baselines3.SAC`` these fields set, but the network sizes
         (:meth:`policy_kwargs`), which a loaded agent keeps."""

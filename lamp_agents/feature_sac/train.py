@@ -216,7 +216,7 @@ def train_from_scratch(
         logdir, config, steps, kind="scratch", env_id=env_id, seed=seed, **models.settings
     ) as logdir:
         venv = make_task_venv(env_id, config, models, seed)
-        eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, config.eval_envs)
+        eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs)
         agent = new_agent(config, venv, seed, device)
         return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 
@@ -243,7 +243,7 @@ def pretrain(
     ) as logdir:  # fmt: skip
         venv = make_pretrain_venv(config, models, seed, prompt_style)
         eval_venv = make_pretrain_venv(
-            config, models, EVAL_SEED_BASE, prompt_style, config.eval_envs, novelty=False
+            config, models, EVAL_SEED_BASE, prompt_style, config.eval_sub_envs, novelty=False
         )
         agent = new_agent(config, venv, seed, device)
         return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
@@ -349,7 +349,7 @@ def finetune(
         start_finetuning(agent, config.critic_probe)
         agent.set_random_seed(seed)
         eval_venv = make_task_venv(
-            env_id, config, models, EVAL_SEED_BASE, config.eval_envs, instruction=instruction
+            env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs, instruction=instruction
         )
         return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
 

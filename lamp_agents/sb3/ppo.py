@@ -43,6 +43,11 @@ class PPOConfig:
     eval_episodes: int = 20
     eval_envs: int = 20  # evaluation episodes run side by side (one batch per step)
 
+    @property
+    def eval_sub_envs(self) -> int:
+        """Sub-envs of the evaluation venv: no more than it has episodes to run."""
+        return min(self.eval_envs, self.eval_episodes)
+
     def ppo_kwargs(self) -> dict[str, Any]:
         return {
             "n_steps": self.n_steps,
@@ -113,7 +118,7 @@ def pretrain(
         prompt_style=prompt_style, image_size=config.image_size, seed=seed, env_kwargs=env_kwargs,
     )  # fmt: skip
     eval_venv = make_vec_env(
-        lamp_envs.PRETRAIN_ENV_ID, n_envs=config.eval_envs, seed=EVAL_SEED_BASE,
+        lamp_envs.PRETRAIN_ENV_ID, n_envs=config.eval_sub_envs, seed=EVAL_SEED_BASE,
         env_kwargs={"image_size": config.image_size, **env_kwargs},
     )  # fmt: skip
     eval_venv = LanguageRewardVecWrapper(eval_venv, model, prompt_style=prompt_style, seed=seed)
@@ -131,7 +136,7 @@ def train(
 ) -> PPO:  # fmt: skip
     """From scratch (every part trained), or finetuning ``pretrained`` (its ``model.zip``) with
     the critic's body frozen, conditioned on the task's first instruction."""
-    eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_envs)
+    eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_sub_envs)
     if pretrained is None:
         agent = PPO(
             "MultiInputPolicy", _task_venv(env_id, config, model, seed), seed=seed,

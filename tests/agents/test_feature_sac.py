@@ -171,9 +171,16 @@ def test_bad_settings_are_refused_clearly(tmp_path):
         ("net_arch", (), "positive layer widths"),
         ("ent_coef", "sometimes", "ent_coef must be positive"),
         ("alpha", -0.1, r"alpha must be in \[0, 1\]"),
+        ("eval_envs", 0, "eval_envs must be a positive integer"),
     ]:
         with pytest.raises(ValueError, match=message):
             get_config("tiny", **{field: value})
+
+
+def test_evaluation_envs_are_no_more_than_its_episodes():
+    assert get_config("default").eval_sub_envs == 20
+    assert get_config("default", eval_episodes=5).eval_sub_envs == 5
+    assert get_config("default", eval_episodes=50, eval_envs=10).eval_sub_envs == 10
 
 
 def test_a_tiny_pretrain_then_finetune_runs_through_the_cli(tmp_path, capsys):
