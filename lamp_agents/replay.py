@@ -46,6 +46,17 @@ REQUIRED = {"action": (np.float32, 2), "reward": (np.float32, 1)} | {
 FILE_NAME = re.compile(r"(\d+)-(\d+)\.npz")  # running index - transitions; temp files differ
 
 
+def saved_episodes(directory: Path) -> list[tuple[int, int, Path]]:
+    """``(index, transitions, path)`` of the episode files in ``directory``, in the order they
+    were played (temporary files skipped)."""
+    found = []
+    for path in directory.iterdir():
+        match = FILE_NAME.fullmatch(path.name)
+        if match:
+            found.append((int(match[1]), int(match[2]), path))
+    return sorted(found)
+
+
 def episode_length(episode: Mapping[str, Any]) -> int:
     """The number of transitions ``T`` of an episode (it has ``T + 1`` entries)."""
     return len(episode["reward"]) - 1
@@ -328,12 +339,7 @@ class Replay:
 
     def _load(self) -> None:
         """Count every saved episode; read the newest that fit ``capacity`` into memory."""
-        files = []
-        for path in self.directory.iterdir():
-            match = FILE_NAME.fullmatch(path.name)
-            if match:
-                files.append((int(match[1]), int(match[2]), path))
-        files.sort()
+        files = saved_episodes(self.directory)
         self._num_episodes = len(files)
         self._num_steps = sum(length for _, length, _ in files)
         self._next_index = files[-1][0] + 1 if files else 0

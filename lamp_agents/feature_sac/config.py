@@ -113,7 +113,6 @@ PRESETS: dict[str, FeatureSACConfig] = {
         novelty_members=2,
         novelty_hidden=(32,),
         eval_episodes=2,
-        eval_envs=2,
     ),
 }
 

@@ -36,7 +36,7 @@ from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
 from lamp_agents.mwm.envs import lamp_spaces, make_env
 from lamp_agents.mwm.world_model import RSSM
-from lamp_agents.replay import FILE_NAME, EpisodeRecorder, Replay
+from lamp_agents.replay import EpisodeRecorder, Replay, saved_episodes
 from lamp_rewards import RewardModel, load_reward_model
 
 HELD_OUT_SEED = 3 * 10**9  # above every training (seed * 1e5 + i) and evaluation (1e9 + step) seed
@@ -172,16 +172,10 @@ def _episode_checks(agent: MWMAgent, episode: dict[str, np.ndarray]) -> dict[str
     }
 
 
-def _episode_files(replay_dir: Path) -> list[Path]:
-    """A run's replay episodes in the order they were played (temporary files skipped)."""
-    found = [(int(m[1]), p) for p in replay_dir.glob("*.npz") if (m := FILE_NAME.fullmatch(p.name))]
-    return [path for _, path in sorted(found)]
-
-
 def recent_episodes(replay_dir: Path, count: int) -> list[dict[str, np.ndarray]]:
     """The run's last ``count`` episodes, as the replay stores them."""
     episodes = []
-    for path in _episode_files(replay_dir)[-count:]:
+    for *_, path in saved_episodes(replay_dir)[-count:]:
         with np.load(path, allow_pickle=False) as data:
             episode = {key: data[key] for key in data.files}
         episode.pop("instruction", None)  # the text; its embedding is what the agent sees
@@ -200,7 +194,7 @@ def action_saturation(replay_dir: Path, prefill: int, parts: int = 4) -> tuple[l
     """Per ``parts`` consecutive slices of the run's episodes (random prefill steps dropped):
     the share of action components with ``|a| > SATURATED``, and their histogram."""
     actions, seen = [], 0
-    for path in _episode_files(replay_dir):
+    for *_, path in saved_episodes(replay_dir):
         with np.load(path) as episode:
             action = episode["action"][1:]  # entry 0 is the reset's placeholder
         keep = action[max(prefill - seen, 0) :]

@@ -64,9 +64,7 @@ class PPOConfig:
 
 PRESETS: dict[str, PPOConfig] = {
     "default": PPOConfig(),
-    "tiny": PPOConfig(
-        n_steps=16, batch_size=16, n_epochs=1, image_size=36, eval_episodes=2, eval_envs=2
-    ),
+    "tiny": PPOConfig(n_steps=16, batch_size=16, n_epochs=1, image_size=36, eval_episodes=2),
 }
 
 
