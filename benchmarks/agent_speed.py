@@ -18,6 +18,12 @@ values). Two paths are timed in the same run, on the same weights' shapes:
   (``frame_chunk``, ``imag_chunk``: on a CPU, fresh GB-sized tensors cost more in page faults
   than in arithmetic).
 
+To say how far any same-computation speed-up can go on the device, it also counts the update's
+floating-point operations (``torch.utils.flop_counter``) and times large square matmuls
+(1024 to 4096, in the dtype of the package path), which run nearer the device's peak than any
+of the update's small ones: the update can take no less than its FLOPs at that rate, so
+``straightforward / floor`` bounds what a path that does the same computation can gain.
+
 It also prints the replay buffer's bytes per stored transition against the raw bytes of one
 observation (two 64x64 RGB views, 10-D proprio, 384-D instruction embedding), measured on
 episodes recorded from LampPretrain-v0, and the peak resident memory of a short ``small``
@@ -61,24 +67,61 @@ def random_batch(config: MWMConfig, batch: int, length: int, seed: int) -> dict[
     return data
 
 
-def seconds_per_update(config: MWMConfig, device: str, repeats: int) -> tuple[float, float]:
-    """Best-of-``repeats`` wall time of one full update after one warm-up update, and the
-    warm-up's own time (with ``compile``, the compilation)."""
+def agent_and_batches(config: MWMConfig, device: str) -> tuple[MWMAgent, dict, dict]:
+    """A fresh agent (seed 0) and one MAE batch and one sequence batch of random data."""
     torch.manual_seed(0)
     agent = MWMAgent(config, *lamp_spaces(config, LANG_DIM), device=device)
     mae_batch = random_batch(config, config.mae_batch, config.mae_length, 0)
-    batch = random_batch(config, config.batch, config.length, 1)
+    return agent, mae_batch, random_batch(config, config.batch, config.length, 1)
+
+
+def synchronize(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def seconds_per_update(config: MWMConfig, device: str, repeats: int) -> tuple[float, float]:
+    """Best-of-``repeats`` wall time of one full update after one warm-up update, and the
+    warm-up's own time (with ``compile``, the compilation)."""
+    agent, mae_batch, batch = agent_and_batches(config, device)
     times = []
     for _ in range(repeats + 1):
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
+        synchronize(device)
         start = time.perf_counter()
         agent.train_mae(mae_batch)
         agent.train_step(batch)
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
+        synchronize(device)
         times.append(time.perf_counter() - start)
     return min(times[1:]), times[0]
+
+
+def update_gflop(config: MWMConfig, device: str) -> float:
+    """Floating-point operations of one full update (matmuls, convolutions, attention), in G."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    agent, mae_batch, batch = agent_and_batches(config, device)
+    counter = FlopCounterMode(display=False)
+    with counter:
+        agent.train_mae(mae_batch)
+        agent.train_step(batch)
+    return counter.get_total_flops() / 1e9
+
+
+def matmul_gflops(device: str, bf16: bool, repeats: int = 5) -> float:
+    """The device's best rate on large square matmuls (1024 to 4096, best of ``repeats`` each):
+    a rate no update can beat."""
+    dtype = torch.bfloat16 if bf16 else torch.float32
+    best = 0.0
+    for size in (1024, 2048, 4096):
+        a = torch.randn(size, size, device=device, dtype=dtype)
+        b = torch.randn(size, size, device=device, dtype=dtype)
+        for _ in range(repeats + 1):
+            synchronize(device)
+            start = time.perf_counter()
+            a @ b
+            synchronize(device)
+            best = max(best, 2 * size**3 / (time.perf_counter() - start) / 1e9)
+    return best
 
 
 def replay_bytes_ratio(episodes: int = 2) -> tuple[float, int]:
@@ -144,6 +187,8 @@ def main() -> None:
         f"bf16 {'on' if bf16_pays(args.device) else 'off'} "
         f"(CPU capability {torch.backends.cpu.get_cpu_capability()})"
     )
+    peak = matmul_gflops(args.device, bf16_pays(args.device))
+    print(f"matmul peak {peak:.0f} GFLOP/s (square, 1024-4096, the package path's dtype)")
     for name in args.presets:
         naive = get_config(
             name, bf16=False, vectorized_ensemble=False, frame_chunk=0, imag_chunk=0
@@ -154,6 +199,12 @@ def main() -> None:
         print(
             f"{name:>6}: straightforward {t_naive:7.2f} s/update | package {t_fast:7.2f} s/update"
             f" ({1 / t_fast:.2f} updates/s) | speed-up {t_naive / t_fast:.2f}x"
+        )
+        gflop = update_gflop(fast, args.device)
+        floor = gflop / peak
+        print(
+            f"{name:>6}: {gflop:.1f} GFLOP/update; at the matmul peak >= {floor:.2f} "
+            f"s/update, so no same-computation path beats {t_naive / floor:.1f}x"
         )
         if args.compile:
             compiled = get_config(name, vectorized_ensemble=True, compile=True)

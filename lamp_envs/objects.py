@@ -21,6 +21,7 @@ import tempfile
 import zlib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -691,8 +692,10 @@ class ObjectLibrary:
             raise ValueError(f"{problem}; valid: {', '.join(OBJECT_CLASSES)}")
         if instances_per_class < 1:
             raise ValueError(f"instances_per_class must be >= 1, got {instances_per_class}")
-        self._by_class: dict[str, list[ObjectInstance]] = {
-            c: [make_procedural_instance(c, i, seed) for i in range(instances_per_class)]
+        # Procedural instances are built when first drawn: a scene shows 3 of the 66, and
+        # building them all took about 2 s of every process that made the env.
+        self._by_class: dict[str, list[ObjectInstance | Callable[[], ObjectInstance]]] = {
+            c: [partial(make_procedural_instance, c, i, seed) for i in range(instances_per_class)]
             for c in sorted(set(names))
         }
         if shapenet_dir is not None:
@@ -700,26 +703,33 @@ class ObjectLibrary:
                 self._by_class.setdefault(inst.class_name, []).append(inst)
         self.classes: list[str] = sorted(self._by_class)
 
+    def _instance(self, class_name: str, index: int) -> ObjectInstance:
+        entry = self._by_class[class_name][index]
+        if not isinstance(entry, ObjectInstance):
+            entry = self._by_class[class_name][index] = entry()
+        return entry
+
     def instances(self, class_name: str | None = None) -> list[ObjectInstance]:
         """Instances of one class, or of all classes in class order."""
         if class_name is None:
-            return [inst for c in self.classes for inst in self._by_class[c]]
+            return [inst for c in self.classes for inst in self.instances(c)]
         if class_name not in self._by_class:
             raise ValueError(f"unknown object class {class_name!r}; "
                              f"this library has: {', '.join(self.classes)}")
-        return list(self._by_class[class_name])
+        return [self._instance(class_name, i) for i in range(len(self._by_class[class_name]))]
 
     def sample(self, rng: np.random.Generator, n: int) -> list[ObjectInstance]:
         """n distinct instances: each draw picks a class uniformly, then one of its instances."""
-        left = {c: list(v) for c, v in self._by_class.items()}
+        left = {c: list(range(len(v))) for c, v in self._by_class.items()}
         total = sum(len(v) for v in left.values())
         if not 0 <= n <= total:
             raise ValueError(f"cannot sample {n} distinct instances from a library of {total}")
         chosen = []
         for _ in range(n):
             open_classes = [c for c in self.classes if left[c]]
-            pool = left[open_classes[rng.integers(len(open_classes))]]
-            chosen.append(pool.pop(rng.integers(len(pool))))
+            class_name = open_classes[rng.integers(len(open_classes))]
+            pool = left[class_name]
+            chosen.append(self._instance(class_name, pool.pop(rng.integers(len(pool)))))
         return chosen
 
 

@@ -27,7 +27,8 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 
 def run_cli(logdir: Path) -> None:
-    assert main([*ARGS, "--logdir", str(logdir)]) == 0
+    """The grid's command in this process (no worker pool: spawning one costs seconds)."""
+    assert main([*ARGS, "--workers", "0", "--logdir", str(logdir)]) == 0
 
 
 def run_key(row: dict[str, str]) -> tuple[str, str, str]:

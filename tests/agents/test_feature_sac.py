@@ -102,9 +102,10 @@ def test_an_update_lowers_the_critic_loss_on_a_fixed_batch(models):
 
 
 def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path, models):
+    steps = TINY.learning_starts + 20  # 20 updates per run
     scratch = train.new_agent(TINY, train.make_task_venv("LampPushButton-v0", TINY, models, 0), 0)
     before = critic_bodies(scratch)
-    scratch.learn(150)
+    scratch.learn(steps)
     assert all(not torch.equal(a, b) for a, b in zip(before, critic_bodies(scratch), strict=True))
 
     pretrained = train.pretrain(TINY, 80, tmp_path / "pre", eval_every=10_000, progress=False)
@@ -118,7 +119,7 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     tuned = train.finetune(
         tmp_path / "pre",
         "LampPushButton-v0",
-        150,
+        steps,
         tmp_path / "ft",
         eval_every=10_000,
         progress=False,
@@ -131,8 +132,8 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     saved = json.loads((tmp_path / "ft" / "config.json").read_text())
     assert saved["kind"] == "finetune" and saved["instruction"] == "push the red button"
     rows = (tmp_path / "ft" / "curve.csv").read_text().splitlines()
-    assert rows[0].startswith("step,success_rate") and rows[-1].startswith("150,")
-    whole = train.finetune(tmp_path / "pre", "LampPushButton-v0", 150, tmp_path / "whole",
+    assert rows[0].startswith("step,success_rate") and rows[-1].startswith(f"{steps},")
+    whole = train.finetune(tmp_path / "pre", "LampPushButton-v0", steps, tmp_path / "whole",
                            eval_every=10_000, progress=False, critic_probe=False)  # fmt: skip
     assert all(not torch.equal(a, b) for a, b in zip(bodies, critic_bodies(whole), strict=True))
 

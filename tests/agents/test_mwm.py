@@ -328,7 +328,9 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     assert "pretrained with preset 'tiny', not 'small'" in capsys.readouterr().err
 
 
-def test_a_killed_pretraining_resumes_to_the_same_step_count(tmp_path):
+def test_a_running_pretraining_locks_its_logdir_and_a_killed_one_resumes(tmp_path, capsys):
+    """One pretraining process, checked twice: a second pretraining on its logdir is refused
+    while it runs, and once SIGKILLed it resumes to the same step count."""
     logdir = tmp_path / "run"
     steps = 12 * EPISODE
     command = [sys.executable, "-m", "lamp_agents.cli",
@@ -336,13 +338,20 @@ def test_a_killed_pretraining_resumes_to_the_same_step_count(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 120
+    refused = False
     # kill once a checkpoint and some more episodes exist (mid-way through the run)
     while time.time() < deadline and proc.poll() is None:
         saved = sorted((logdir / "replay").glob("*.npz")) if (logdir / "replay").exists() else []
+        if not refused and (logdir / ".lock").exists() and saved:
+            with pytest.raises(SystemExit) as exit_info:
+                main(_cli("pretrain", "--steps", "48", "--logdir", str(logdir)))
+            assert exit_info.value.code == 2
+            assert "another lamp process is using" in capsys.readouterr().err
+            refused = True
         if (logdir / "checkpoint.pt").exists() and len(saved) >= 5:
             break
         time.sleep(0.05)
-    assert proc.poll() is None, "the run ended before it could be killed"
+    assert refused and proc.poll() is None, "the run ended before it could be checked and killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     episodes_before = len(list((logdir / "replay").glob("*.npz")))
@@ -394,25 +403,6 @@ def test_a_checkpoint_never_runs_code_when_read(tmp_path):
     with pytest.raises(ValueError, match="not a readable MWM checkpoint"):
         read_checkpoint(hostile)
     assert not marker.exists()
-
-
-def test_a_second_pretraining_on_a_logdir_is_refused(tmp_path, capsys):
-    logdir = tmp_path / "run"
-    command = [sys.executable, "-m", "lamp_agents.cli",
-               *_cli("pretrain", "--steps", "100000", "--logdir", str(logdir))]
-    first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 60
-        while not (logdir / ".lock").exists() or not list(logdir.glob("replay")):
-            assert first.poll() is None and time.time() < deadline
-            time.sleep(0.1)
-        with pytest.raises(SystemExit) as exit_info:
-            main(_cli("pretrain", "--steps", "48", "--logdir", str(logdir)))
-        assert exit_info.value.code == 2
-        assert "another lamp process is using" in capsys.readouterr().err
-    finally:
-        first.kill()
-        first.wait()
 
 
 def test_resuming_with_other_settings_is_refused(tmp_path, capsys):

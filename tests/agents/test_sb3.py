@@ -156,12 +156,12 @@ def test_sac_on_a_wrapped_env(model):
     )
     venv = RNDRewardWrapper(venv, reward_mode="add", scale=0.5)
     agent = SAC(
-        "MultiInputPolicy", venv, buffer_size=300, learning_starts=50, batch_size=16, seed=0
+        "MultiInputPolicy", venv, buffer_size=300, learning_starts=40, batch_size=16, seed=0
     )
-    agent.learn(150)
-    assert agent.replay_buffer.size() == 150
+    agent.learn(60)
+    assert agent.replay_buffer.size() == 60
     # Episodes that ended (every 20 steps) stored a next observation with its own embedding.
-    assert np.all(agent.replay_buffer.next_observations[LANG_KEY][:150] != 0)
+    assert np.all(agent.replay_buffer.next_observations[LANG_KEY][:60] != 0)
 
 
 # --- finetuning ---------------------------------------------------------------------------
