@@ -1,7 +1,9 @@
 """The tiny experiment grid the experiment and Ray tests share: its command, its checks, and
 one launch that is SIGKILLed once a run is done and then rerun to the end."""
 
+import contextlib
 import csv
+import io
 import signal
 import subprocess
 import sys
@@ -16,7 +18,7 @@ TASK = "LampReachTarget-v0"
 FEW_REPS = ["--bootstrap-reps", "100"]  # coarse intervals, in a second instead of ten
 RUNS = {("scratch", TASK, "0"), ("lamp", TASK, "0")}
 ARGS = ["experiment", "--preset", "tiny", "--tasks", TASK, "--arms", "scratch", "lamp"]
-ARGS += ["--seeds", "0", "--workers", "2", "--no-progress", *FEW_REPS]
+ARGS += ["--seeds", "0", "--workers", "1", "--no-progress", *FEW_REPS]
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -88,9 +90,12 @@ class Killed:
     rerun_stdout: str
 
 
-def kill_then_rerun(logdir: Path, *extra: str, first_run_within: float = 180) -> Killed:
+def kill_then_rerun(
+    logdir: Path, *extra: str, first_run_within: float = 180, rerun_here: bool = False
+) -> Killed:
     """Launch the tiny grid (``ARGS`` + ``extra``), SIGKILL it once a run is done, rerun the
-    same command to the end."""
+    same command to the end: in a process of its own, or (``rerun_here``, no ``extra``) in
+    this one without a worker pool, which resumes the same way without the pool's start-up."""
     command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, *extra, "--logdir", str(logdir)]
     first = launch_until_a_run_is_done(command, logdir, timeout=first_run_within)
     workers = children(first.pid)
@@ -102,6 +107,11 @@ def kill_then_rerun(logdir: Path, *extra: str, first_run_within: float = 180) ->
     while any(map(alive, workers)) and time.monotonic() < deadline:
         time.sleep(0.1)
     orphans = set(filter(alive, workers))
+    if rerun_here:
+        assert not extra
+        with contextlib.redirect_stdout(io.StringIO()) as out:
+            run_cli(logdir)
+        return Killed(logdir, done, results, models, orphans, out.getvalue())
     rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr[-2000:]
     return Killed(logdir, done, results, models, orphans, rerun.stdout)

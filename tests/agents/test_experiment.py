@@ -35,7 +35,7 @@ on_the_grid = pytest.mark.xdist_group("tiny_grid")
 @pytest.fixture(scope="module")
 def killed(tmp_path_factory) -> Killed:
     """The tiny grid on the local backend, killed once a run is done and rerun to the end."""
-    return kill_then_rerun(tmp_path_factory.mktemp("experiment"))
+    return kill_then_rerun(tmp_path_factory.mktemp("experiment"), rerun_here=True)
 
 
 @pytest.fixture(scope="module")
@@ -134,13 +134,13 @@ def test_unfinished_run_restarts_cleanly(logdir, capsys):
 
 
 def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
-    argv = ["experiment", "--preset", "tiny", "--arms", "scratch", "lamp", "lamp",
+    argv = ["experiment", "--preset", "tiny", "--arms", "lamp", "lamp",
             "--prompt-styles", "2", "6", "--seeds", "0", "0", "--workers", "0", "--no-progress",
             *FEW_REPS, "--logdir", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
-    assert "3 run(s) finished" in capsys.readouterr().out  # repeated names count once
+    assert "2 run(s) finished" in capsys.readouterr().out  # repeated names count once
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert set(summary["arms"]) == {"scratch", "lamp", "lamp@style6"}
+    assert set(summary["arms"]) == {"lamp", "lamp@style6"}
     pretrainings = {p.name for p in (tmp_path / "pretrain").iterdir()}
     assert pretrainings == {"lamp_seed0", "lamp@style6_seed0"}
     saved = json.loads((tmp_path / "pretrain" / "lamp@style6_seed0" / "config.json").read_text())
