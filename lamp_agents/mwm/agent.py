@@ -271,30 +271,44 @@ class MWMAgent(nn.Module):
 
     # --- acting ----------------------------------------------------------------------------
 
-    @torch.no_grad()
     def act(
         self, obs: Mapping[str, np.ndarray], state: PolicyState, explore: bool = True
     ) -> tuple[np.ndarray, PolicyState]:
         """One env step of the policy: filter the new observation, then sample (or take the
         mode of) the actor. ``state`` is None at an episode's first step."""
-        batch = {k: np.asarray(v)[None, None] for k, v in obs.items() if k != "instruction"}
-        data = self.to_torch(batch)
-        is_first = torch.tensor([state is None], device=self.device)
+        batch = {k: np.asarray(v)[None] for k, v in obs.items() if k != "instruction"}
+        actions, state = self.act_batch(batch, state, np.array([state is None]), explore)
+        return actions[0], state
+
+    @torch.no_grad()
+    def act_batch(
+        self,
+        obs: Mapping[str, np.ndarray],
+        state: PolicyState,
+        is_first: np.ndarray,
+        explore: bool = True,
+    ) -> tuple[np.ndarray, PolicyState]:
+        """:meth:`act` for ``N`` envs at once: ``obs`` arrays [N, ...], ``is_first`` [N] marks
+        the envs whose episode starts here (their state restarts); ``state`` None at the first
+        step of all. Returns the actions [N, A] and the new state."""
+        data = self.to_torch({k: v[:, None] for k, v in obs.items()})
+        count = len(is_first)
         if state is None:
-            rssm_state = self.world_model.rssm.initial(1, self.device)
-            prev_action = torch.zeros(1, self.action_dim, device=self.device)
+            rssm_state = self.world_model.rssm.initial(count, self.device)
+            prev_action = torch.zeros(count, self.action_dim, device=self.device)
         else:
             rssm_state, prev_action = state
         tokens = self.tokens(data["images"], data["mae_state"])[:, 0]
         with self.autocast():
             embed = self.world_model.encoder(tokens)
-            post, _ = self.world_model.rssm.obs_step(rssm_state, prev_action, embed, is_first)
+            first = torch.as_tensor(is_first, device=self.device)
+            post, _ = self.world_model.rssm.obs_step(rssm_state, prev_action, embed, first)
             lang = self.instruction_embedding(data)
             inputs = self.actor_critic.inputs(RSSM.feat(post), None if lang is None else lang[:, 0])
             policy = self.actor_critic.actor(inputs)
         action = (policy.rsample() if explore else policy.mode()).float()
         post = {k: v.float() for k, v in post.items()}
-        return action[0].cpu().numpy(), (post, action)
+        return action.cpu().numpy(), (post, action)
 
 
 def _check_spaces(

@@ -96,6 +96,7 @@ class MWMConfig:
     checkpoint_every: int = 10_000  # env steps; checkpoints land at the next episode end
     eval_every: int = 10_000
     eval_episodes: int = 5
+    eval_envs: int = 20  # of those, how many run side by side (one batched policy step)
     log_every: int = 1_000
     # bf16 autocast of the forward passes; None: where the device has native bf16 (a GPU, an
     # AVX-512 / AMX CPU; an AVX2 CPU emulates it, several times slower than fp32)
@@ -123,6 +124,8 @@ class MWMConfig:
                 "p2e_norm_momentum must be the paper's 1.0 (a fixed scale) when imag_chunk is set:"
                 " a running normaliser would update once per chunk; set imag_chunk=0"
             )
+        if self.eval_envs < 1:
+            raise ValueError(f"eval_envs must be >= 1, got {self.eval_envs}")
         if self.rnd_image_key not in self.camera_keys:
             raise ValueError(f"rnd_image_key {self.rnd_image_key!r} is not in {self.camera_keys}")
         if self.image_size % self.mae_patch_size:
@@ -130,6 +133,11 @@ class MWMConfig:
                 f"image_size {self.image_size} is not a multiple of the MAE patch size "
                 f"{self.mae_patch_size}"
             )
+
+    @property
+    def eval_sub_envs(self) -> int:
+        """Evaluation envs to build: no more than there are episodes to run."""
+        return min(self.eval_envs, self.eval_episodes)
 
     @property
     def stoch_dim(self) -> int:

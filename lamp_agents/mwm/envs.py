@@ -41,6 +41,22 @@ def make_env(
     return InstructionWrapper(env, model, instruction=instruction, prompt_style=prompt_style)
 
 
+def make_eval_envs(
+    env_id: str,
+    model: RewardModel,
+    config: MWMConfig,
+    max_episode_steps: int | None = None,
+    **instruction: Any,
+) -> list[InstructionWrapper]:
+    """``config.eval_sub_envs`` envs for side-by-side evaluation; the first renders the GIF.
+    ``instruction`` is :func:`make_env`'s ``prompt_style`` or ``instruction``."""
+    return [
+        make_env(env_id, model, config.image_size, render=index == 0,
+                 max_episode_steps=max_episode_steps, **instruction)
+        for index in range(config.eval_sub_envs)
+    ]  # fmt: skip
+
+
 def lamp_spaces(
     config: MWMConfig, lang_dim: int, proprio_dim: int = 10, action_dim: int = 4
 ) -> tuple[spaces.Dict, spaces.Box]:

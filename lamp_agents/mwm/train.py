@@ -22,6 +22,7 @@ import csv
 import math
 import time
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -40,7 +41,7 @@ from lamp_agents.mwm.checkpoint import (
     save_checkpoint,
 )
 from lamp_agents.mwm.config import MWMConfig, config_to_dict
-from lamp_agents.mwm.envs import make_env
+from lamp_agents.mwm.envs import make_env, make_eval_envs
 from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler
 from lamp_agents.video import save_gif
 from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel, load_reward_model
@@ -99,31 +100,41 @@ class MetricsLog:
 
 
 def evaluate(
-    agent: MWMAgent, env: InstructionWrapper, episodes: int, seed: int, video: Path | None
+    agent: MWMAgent,
+    envs: Sequence[InstructionWrapper],
+    episodes: int,
+    seed: int,
+    video: Path | None,
 ) -> dict[str, float]:
-    """Greedy episodes (the actor's mode): success rate, mean return (and of
-    ``info["eval_reward"]`` where the env reports one); a GIF of the first."""
+    """Greedy episodes (the actor's mode), ``len(envs)`` side by side in waves, episode ``i``
+    on layout ``seed + i``: success rate, mean return (and of ``info["eval_reward"]`` where the
+    env reports one); a GIF of the first."""
     returns, successes, eval_returns = [], [], []
-    for index in range(episodes):
+    for start in range(0, episodes, len(envs)):
+        wave = envs[: min(len(envs), episodes - start)]
+        observations = [env.reset(seed=seed + start + i)[0] for i, env in enumerate(wave)]
+        frames = [wave[0].render()] if start == 0 and video is not None else None
+        total, eval_total = np.zeros(len(wave)), np.zeros(len(wave))
+        success, done = np.zeros(len(wave), bool), np.zeros(len(wave), bool)
         state: PolicyState = None
-        total, success, eval_total = 0.0, False, 0.0
-        obs, _ = env.reset(seed=seed + index)
-        frames = [env.render()] if index == 0 and video is not None else None
-        done = False
-        while not done:
-            action, state = agent.act(obs, state, explore=False)
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            eval_total += float(info.get("eval_reward", 0.0))
-            success = success or bool(info.get("is_success", False))
-            done = terminated or truncated
-            if frames is not None:
-                frames.append(env.render())
-        returns.append(total)
-        successes.append(success)
-        eval_returns.append(eval_total)
+        while not done.all():
+            batch = {key: np.stack([obs[key] for obs in observations])
+                     for key in observations[0] if key != "instruction"}  # fmt: skip
+            actions, state = agent.act_batch(batch, state, np.full(len(wave), state is None),
+                                             explore=False)  # fmt: skip
+            for i in np.flatnonzero(~done):  # a finished env keeps its last observation
+                observations[i], reward, terminated, truncated, info = wave[i].step(actions[i])
+                total[i] += float(reward)
+                eval_total[i] += float(info.get("eval_reward", 0.0))
+                success[i] |= bool(info.get("is_success", False))
+                done[i] = terminated or truncated
+                if frames is not None and i == 0:
+                    frames.append(wave[0].render())
         if frames is not None:
             save_gif(frames, video)
+        returns += total.tolist()
+        successes += success.tolist()
+        eval_returns += eval_total.tolist()
     metrics = {"success_rate": float(np.mean(successes)), "return": float(np.mean(returns))}
     if any(eval_returns):  # LampPretrain-v0's evaluation reward (its env reward is 0)
         metrics["eval_return"] = float(np.mean(eval_returns))
@@ -137,7 +148,7 @@ def train(
     steps: int,
     logdir: Path,
     seed: int,
-    eval_env: InstructionWrapper | None = None,
+    eval_envs: Sequence[InstructionWrapper] = (),
     extra_state: dict[str, Any] | None = None,
     progress: bool = True,
 ) -> RunResult:
@@ -188,9 +199,9 @@ def train(
                             ret=f"{means.get('imag_return', math.nan):.2f}")
             window.clear()
             next_log = env_steps + c.log_every
-        if eval_env is not None and env_steps >= next_eval and env_steps >= c.prefill:
+        if eval_envs and env_steps >= next_eval and env_steps >= c.prefill:
             video = logdir / "eval" / f"episode_{env_steps:08d}.gif"
-            last_eval = evaluate(agent, eval_env, c.eval_episodes, seed=10**9 + env_steps,
+            last_eval = evaluate(agent, eval_envs, c.eval_episodes, seed=10**9 + env_steps,
                                  video=video)
             log.write(env_steps, "eval", last_eval)
             next_eval = env_steps + c.eval_every
@@ -270,7 +281,7 @@ def _restore(agent: MWMAgent, replay: Replay, state: dict[str, Any] | None) -> N
 def _resume_and_train(
     agent: MWMAgent,
     env: InstructionWrapper,
-    eval_env: InstructionWrapper,
+    eval_envs: Sequence[InstructionWrapper],
     replay: Replay,
     resumed: dict[str, Any] | None,
     settings: dict[str, Any],
@@ -283,10 +294,11 @@ def _resume_and_train(
     _check_resume(logdir, resumed, settings, agent.config)
     _restore(agent, replay, resumed)
     try:
-        return train(agent, env, replay, steps, logdir, seed, eval_env, settings, progress)
+        return train(agent, env, replay, steps, logdir, seed, eval_envs, settings, progress)
     finally:
         env.close()
-        eval_env.close()
+        for eval_env in eval_envs:
+            eval_env.close()
 
 
 def pretrain(
@@ -307,14 +319,14 @@ def pretrain(
         model = load_reward_model() if reward_model is None else reward_model
         env = make_env(env_id, model, config.image_size, prompt_style,
                        max_episode_steps=max_episode_steps)
-        eval_env = make_env(env_id, model, config.image_size, prompt_style, render=True,
-                            max_episode_steps=max_episode_steps)
+        eval_envs = make_eval_envs(env_id, model, config, max_episode_steps,
+                                   prompt_style=prompt_style)
         agent = MWMAgent(config, env.observation_space, env.action_space, "vlm_reward", device)
         replay = Replay(logdir / "replay", config.replay_capacity, seed=seed,
                         relabel=VLMRelabeler(model))
         extra = {"kind": "pretrain", "env_id": env_id, "prompt_style": prompt_style,
                  "seed": seed}
-        return _resume_and_train(agent, env, eval_env, replay, _saved_run(logdir), extra, steps,
+        return _resume_and_train(agent, env, eval_envs, replay, _saved_run(logdir), extra, steps,
                                  logdir, seed, progress)
 
 
@@ -340,13 +352,13 @@ def train_from_scratch(
         instruction = lamp_envs.instructions(env_id)[0]
         env = make_env(env_id, model, config.image_size, instruction=instruction,
                        max_episode_steps=max_episode_steps)
-        eval_env = make_env(env_id, model, config.image_size, instruction=instruction, render=True,
-                            max_episode_steps=max_episode_steps)
+        eval_envs = make_eval_envs(env_id, model, config, max_episode_steps,
+                                   instruction=instruction)
         agent = MWMAgent(config, env.observation_space, env.action_space, "reward", device)
         agent.start_task_training()
         replay = Replay(logdir / "replay", config.replay_capacity, seed=seed)
         extra = {"kind": "scratch", "env_id": env_id, "instruction": instruction, "seed": seed}
-        return _resume_and_train(agent, env, eval_env, replay, _saved_run(logdir), extra, steps,
+        return _resume_and_train(agent, env, eval_envs, replay, _saved_run(logdir), extra, steps,
                                  logdir, seed, progress)
 
 
@@ -361,7 +373,7 @@ def choose_instruction(
     for instruction in instructions:
         env = make_env(env_id, model, agent.config.image_size, instruction=instruction,
                        max_episode_steps=max_episode_steps)
-        returns[instruction] = evaluate(agent, env, 1, seed, video=None)["return"]
+        returns[instruction] = evaluate(agent, [env], 1, seed, video=None)["return"]
         env.close()
     return max(returns, key=returns.get), returns
 
@@ -418,12 +430,12 @@ def finetune(
                 instruction = lamp_envs.instructions(env_id)[0]
         env = make_env(env_id, model, config.image_size, instruction=instruction,
                        max_episode_steps=max_episode_steps)
-        eval_env = make_env(env_id, model, config.image_size, instruction=instruction, render=True,
-                            max_episode_steps=max_episode_steps)
+        eval_envs = make_eval_envs(env_id, model, config, max_episode_steps,
+                                   instruction=instruction)
         replay = Replay(logdir / "replay", config.replay_capacity, seed=seed)
         extra = {"kind": "finetune", "env_id": env_id, "instruction": instruction,
                  "pretrained": str(checkpoint), "seed": seed}
-        return _resume_and_train(agent, env, eval_env, replay, resumed, extra, steps, logdir,
+        return _resume_and_train(agent, env, eval_envs, replay, resumed, extra, steps, logdir,
                                  seed, progress)
 
 

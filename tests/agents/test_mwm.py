@@ -8,21 +8,27 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from lamp_agents.cli import main
 from lamp_agents.mwm.actor_critic import TruncNormal, lambda_returns
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import load_into, read_checkpoint, save_checkpoint
 from lamp_agents.mwm.config import get_config
-from lamp_agents.mwm.envs import lamp_spaces
+from lamp_agents.mwm.envs import lamp_spaces, make_eval_envs
+from lamp_agents.mwm.train import evaluate
 from lamp_agents.plots import moving_average
 from lamp_agents.replay import Replay
+from lamp_envs import instructions
+from lamp_rewards import load_reward_model
 
 TINY = get_config("tiny")
 EPISODE = 12  # env steps per episode in the loop tests
+TASK = "LampReachTarget-v0"
 
 
 def _spaces(config=TINY, lang_dim=8):
@@ -172,6 +178,50 @@ def test_act_returns_a_bounded_action_and_carries_its_state():
         actions.append(agent.act(obs, state, explore=False)[0])
     np.testing.assert_array_equal(*actions)
     assert state[0]["deter"].shape == (1, TINY.rssm_deter)
+
+
+def test_batched_acting_restarts_only_the_envs_whose_episode_starts():
+    agent = _agent()
+    obs_space, _ = _spaces()
+    one = {k: v for k, v in obs_space.sample().items()}
+    batch = {k: np.stack([v, v]) for k, v in one.items()}
+    actions, state = agent.act_batch(batch, None, np.array([True, True]), explore=False)
+    assert actions.shape == (2, 4) and np.all(np.abs(actions) <= 1)
+    start = state[0]["deter"][0].clone()  # the deterministic state after a restart
+    torch.testing.assert_close(state[0]["deter"][1], start)
+    _, state = agent.act_batch(batch, state, np.array([False, False]))
+    _, state = agent.act_batch(batch, state, np.array([True, False]))
+    torch.testing.assert_close(state[0]["deter"][0], start)  # restarted
+    assert not torch.allclose(state[0]["deter"][1], start)  # carried on
+
+
+class _SeedLog(gym.Wrapper):
+    """Records the seed of every reset."""
+
+    def __init__(self, env, log: list):
+        super().__init__(env)
+        self.log = log
+
+    def reset(self, *, seed=None, options=None):
+        self.log.append(seed)
+        return self.env.reset(seed=seed, options=options)
+
+
+def test_evaluation_runs_its_layouts_side_by_side_in_waves(tmp_path):
+    model = load_reward_model()
+    config = get_config("tiny", eval_episodes=3, eval_envs=2)
+    envs = make_eval_envs(TASK, model, config, EPISODE, instruction=instructions(TASK)[0])
+    assert len(envs) == config.eval_sub_envs == 2
+    seeds = [[], []]
+    logged = [_SeedLog(env, log) for env, log in zip(envs, seeds, strict=True)]
+    agent = MWMAgent(config, envs[0].observation_space, envs[0].action_space)
+    metrics = evaluate(agent, logged, config.eval_episodes, seed=7, video=tmp_path / "first.gif")
+    assert seeds == [[7, 9], [8]]  # episode i on layout seed + i, in waves of two
+    assert 0.0 <= metrics["success_rate"] <= 1.0 and np.isfinite(metrics["return"])
+    with Image.open(tmp_path / "first.gif") as gif:
+        assert gif.n_frames == EPISODE + 1  # the first episode's reset and each of its steps
+    for env in envs:
+        env.close()
 
 
 def test_instruction_can_also_enter_actor_and_critic_directly():
