@@ -380,7 +380,7 @@ def test_cli_errors_are_clear(tmp_path, capsys):
 
 def test_a_running_pretraining_locks_its_logdir_and_a_killed_one_resumes(tmp_path, capsys):
     """One pretraining process, checked twice: a second pretraining on its logdir is refused
-    while it runs, and once SIGKILLed it resumes to the same step count."""
+    while it runs, and once SIGKILLed the same command resumes it to the same step count."""
     logdir = tmp_path / "run"
     steps = 12 * EPISODE
     command = [sys.executable, "-m", "lamp_agents.cli",
@@ -406,8 +406,8 @@ def test_a_running_pretraining_locks_its_logdir_and_a_killed_one_resumes(tmp_pat
     proc.wait()
     episodes_before = len(list((logdir / "replay").glob("*.npz")))
     assert 0 < episodes_before < 12
-    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
+    # The same command resumes it (in this process: a second start-up would add seconds).
+    assert main(_cli("pretrain", "--steps", str(steps), "--logdir", str(logdir))) == 0
     replay = Replay(logdir / "replay")
     assert replay.num_steps == steps and replay.num_episodes == 12
     names = sorted(p.name for p in Path(logdir / "replay").glob("*.npz"))
