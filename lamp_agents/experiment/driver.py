@@ -30,6 +30,7 @@ from lamp_agents.experiment.grid import (
     Run,
     default_logdir,
     make_grid,
+    start_order,
 )
 from lamp_agents.experiment.runners import make_runner
 from lamp_agents.experiment.storage import (
@@ -315,10 +316,8 @@ def _run_in_workers(
             pending[pool.submit(job, spec, what, logdir)] = what
             counted.append(_steps_file(logdir, what))
 
-        for job in waiting:
-            submit(job)
-        for run in ready:
-            submit(run)
+        for what in start_order(waiting, ready):
+            submit(what)
         while pending:
             completed, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             bar.update(sum(StepFile.read(path) for path in counted) - bar.n)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
+from itertools import zip_longest
 from pathlib import Path
 from typing import Any
 
@@ -205,6 +206,20 @@ def make_grid(
     return runs
 
 
+def start_order(
+    pretrainings: Iterable[Pretraining], ready: Iterable[Run]
+) -> list[Pretraining | Run]:
+    """The order the first jobs start in: the pretrainings and the runs that need none,
+    alternately. Pretrainings first would leave the runs that need none waiting behind them,
+    then queued with the pretrained runs: the ``quick`` grid (two pretrainings, three
+    finetunings, two workers) ended with its last finetuning alone on one core. Alternating, one
+    worker trains scratch while the other pretrains."""
+    order: list[Pretraining | Run] = []
+    for pair in zip_longest(pretrainings, ready):
+        order += [what for what in pair if what is not None]
+    return order
+
+
 __all__ = [
     "ARMS",
     "DEFAULT_ARMS",
@@ -217,4 +232,5 @@ __all__ = [
     "default_logdir",
     "get_preset",
     "make_grid",
+    "start_order",
 ]

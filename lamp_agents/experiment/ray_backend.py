@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from lamp_agents.devices import is_cuda
 from lamp_agents.experiment.driver import StepFile, pretrain_job, train_run, worker_setup
-from lamp_agents.experiment.grid import Pretraining, Run
+from lamp_agents.experiment.grid import Pretraining, Run, start_order
 
 MAX_RETRIES = 2
 POLL_SECONDS = 0.5
@@ -92,13 +92,14 @@ def run_on_ray(
         pretrain = ray.remote(**resources, max_retries=max_retries)(_pretrain_task)
         train = ray.remote(**resources, max_retries=max_retries)(_train_task)
         pending: dict[Any, Pretraining | Run] = {}
-        for job, runs in waiting.items():
-            done = pretrain.remote(spec, job, str(logdir))
-            pending[done] = job
-            for run in runs:
+        for what in start_order(waiting, ready):
+            if isinstance(what, Run):
+                pending[train.remote(spec, what, str(logdir), None)] = what
+                continue
+            done = pretrain.remote(spec, what, str(logdir))
+            pending[done] = what
+            for run in waiting[what]:
                 pending[train.remote(spec, run, str(logdir), done)] = run
-        for run in ready:
-            pending[train.remote(spec, run, str(logdir), None)] = run
         counted = [step_files(what) for what in pending.values()]
         failures: list[str] = []
         while pending:

@@ -15,6 +15,7 @@ import pytest
 
 from lamp_agents.cli import build_parser, main
 from lamp_agents.experiment import ARMS, TASK_IDS, get_preset, make_grid
+from lamp_agents.experiment.grid import start_order
 from tests.agents.grid_helpers import (
     ARGS,
     FEW_REPS,
@@ -205,6 +206,15 @@ def test_grid_counts_each_run_once_and_names_the_valid_arms():
         f"scratch_{TASK}_seed1", f"lamp_{TASK}_seed1", f"lamp@style6_{TASK}_seed1",
         f"scratch_{TASK}_seed0", f"lamp_{TASK}_seed0", f"lamp@style6_{TASK}_seed0",
     ]  # fmt: skip
+
+
+def test_runs_that_need_no_pretraining_start_beside_the_pretrainings():
+    grid = make_grid(["scratch", "p2e", "lamp"], [TASK], [0])
+    scratch, p2e, lamp = grid
+    jobs = [p2e.pretraining, lamp.pretraining]
+    # quick's grid: one worker trains scratch while the other pretrains both
+    assert start_order(jobs, [scratch]) == [p2e.pretraining, scratch, lamp.pretraining]
+    assert start_order([], [scratch]) == [scratch] and start_order(jobs, []) == jobs
 
 
 def test_a_logdir_that_is_a_file_is_a_usage_error(tmp_path, capsys):
