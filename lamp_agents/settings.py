@@ -81,4 +81,17 @@ def parse_assignments(config_cls: type, assignments: Sequence[str]) -> dict[str,
     return out
 
 
-__all__ = ["parse_assignments"]
+class SideBySideEvaluation:
+    """For agent configs with ``eval_episodes`` and ``eval_envs`` (the episodes that run side by
+    side): how many evaluation envs to build."""
+
+    eval_episodes: int
+    eval_envs: int
+
+    @property
+    def eval_sub_envs(self) -> int:
+        """No more envs than there are episodes to run."""
+        return min(self.eval_envs, self.eval_episodes)
+
+
+__all__ = ["SideBySideEvaluation", "parse_assignments"]

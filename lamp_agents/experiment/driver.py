@@ -1,9 +1,10 @@
 """The driver: run every unfinished pretraining and run of a grid, in worker processes, with one
 progress bar over the env steps of all of them.
 
-Pretrainings start first; each one's runs are queued as soon as it ends, scratch runs right
-away. Workers are spawned (torch and pybullet start clean), use one torch thread each, and exit
-within 0.2 s of a killed driver, so nothing of theirs writes next to a resumed experiment.
+Pretrainings and the runs that need none start alternately (``grid.start_order``); each
+pretraining's runs are queued as soon as it ends. Workers are spawned (torch and pybullet start
+clean), use one torch thread each, and exit within 0.2 s of a killed driver, so nothing of
+theirs writes next to a resumed experiment.
 """
 
 from __future__ import annotations

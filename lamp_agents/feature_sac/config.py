@@ -9,11 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
+from lamp_agents.settings import SideBySideEvaluation
+
 NOVELTIES = ("p2e", "rnd")
 
 
 @dataclass(frozen=True)
-class FeatureSACConfig:
+class FeatureSACConfig(SideBySideEvaluation):
     """The agent's sizes and schedule (an experiment's step budgets live elsewhere)."""
 
     encoder: str = "builtin"  # a lamp_rewards model name: its frame tower gives the features
@@ -69,11 +71,6 @@ class FeatureSACConfig:
         fixed = isinstance(self.ent_coef, int | float) and self.ent_coef > 0
         if not fixed and not str(self.ent_coef).startswith("auto"):
             raise ValueError(f"ent_coef must be positive or 'auto[_INIT]', got {self.ent_coef!r}")
-
-    @property
-    def eval_sub_envs(self) -> int:
-        """Sub-envs of the evaluation venv: no more than it has episodes to run."""
-        return min(self.eval_envs, self.eval_episodes)
 
     def sac_kwargs(self) -> dict[str, Any]:
         """The arguments of ``stable_baselines3.SAC`` these fields set, but the network sizes

@@ -13,12 +13,13 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from lamp_agents.nets import OptimizerConfig
+from lamp_agents.settings import SideBySideEvaluation
 
 EXPLORATIONS = ("p2e", "rnd", "none")
 
 
 @dataclass(frozen=True)
-class MWMConfig:
+class MWMConfig(SideBySideEvaluation):
     name: str = "paper"
     # --- env -------------------------------------------------------------------------------
     image_size: int = 128  # MAE image size; the env renders at this size
@@ -133,11 +134,6 @@ class MWMConfig:
                 f"image_size {self.image_size} is not a multiple of the MAE patch size "
                 f"{self.mae_patch_size}"
             )
-
-    @property
-    def eval_sub_envs(self) -> int:
-        """Evaluation envs to build: no more than there are episodes to run."""
-        return min(self.eval_envs, self.eval_episodes)
 
     @property
     def stoch_dim(self) -> int:

@@ -23,13 +23,14 @@ from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCal
 from lamp_agents.sb3.finetune import finetune, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
+from lamp_agents.settings import SideBySideEvaluation
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 MODEL_FILE = "model.zip"
 
 
 @dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(SideBySideEvaluation):
     """PPO's sizes and schedule (SB3's defaults but shorter rollouts for small budgets)."""
 
     n_steps: int = 256
@@ -42,11 +43,6 @@ class PPOConfig:
     max_episode_steps: int = 150
     eval_episodes: int = 20
     eval_envs: int = 20  # evaluation episodes run side by side (one batch per step)
-
-    @property
-    def eval_sub_envs(self) -> int:
-        """Sub-envs of the evaluation venv: no more than it has episodes to run."""
-        return min(self.eval_envs, self.eval_episodes)
 
     def ppo_kwargs(self) -> dict[str, Any]:
         return {
