@@ -307,12 +307,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     diag = sub.add_parser(
         "diagnose",
-        help="check an MWM task run: reward head, critic, imagination, actions",
-        description="Four checks of a trained MWM task run (lamp train / finetune --agent "
-        "mwm) on scripted-expert episodes of its task on held-out layouts: the reward head "
-        "against the reward, the critic against the real return-to-go, open-loop imagined "
-        "reward sums against the real ones, and the share of actions at +-1 over training. "
-        "Writes diagnosis.json and diagnosis.png.",
+        help="check an MWM task run: reward head, critic, imagination, actions, features",
+        description="Five checks of a trained MWM task run (lamp train / finetune --agent "
+        "mwm), the first three on scripted-expert episodes of its task on held-out layouts: "
+        "the reward head against the reward, the critic against the real return-to-go, "
+        "open-loop imagined reward sums against the real ones; then the share of actions at "
+        "+-1 over training, and how much of the reward a probe finds in proprio, the MAE's "
+        "tokens and the world model's latent of the run's own episodes. Writes diagnosis.json "
+        "and diagnosis.png.",
     )
     diag.add_argument("logdir", help="the run's folder")
     diag.add_argument("--episodes", type=positive_int, default=5, help="expert episodes")

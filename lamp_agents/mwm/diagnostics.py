@@ -1,4 +1,4 @@
-"""Why an MWM run does or does not learn: four checks of a trained task run (``lamp diagnose``).
+"""Why an MWM run does or does not learn: five checks of a trained task run (``lamp diagnose``).
 
 On expert episodes of the run's task, on layouts no training or evaluation episode used
 (seeds from :data:`HELD_OUT_SEED`), with the run's instruction:
@@ -15,7 +15,13 @@ On expert episodes of the run's task, on layouts no training or evaluation episo
 and over training, from the run's replay (prefill excluded):
 
 4. **actions**: the share of action components within 0.05 of the bounds ±1 (a collapsed
-   policy sits there) and their histogram, per quarter of the run's episodes.
+   policy sits there) and their histogram, per quarter of the run's episodes;
+5. **representation**: how much of the reward the run's representations carry, whatever its
+   heads learned: a small MLP fitted from each (proprio alone, the frozen MAE's tokens, the
+   world model's latent) to the env reward on the run's last ``PROBE_EPISODES`` episodes but
+   the last ``PROBE_HELD_OUT``, scored (R^2) on those, beside the reward head's R^2 there. A
+   probe no better on the latent than on proprio says the model does not see what the reward
+   depends on.
 
 Correlations near 1 and small errors say the model and the critic see the task; a reward head
 that tracks the reward with a value that does not points at the actor-critic, and so on.
@@ -42,11 +48,16 @@ from lamp_rewards import RewardModel, load_reward_model
 HELD_OUT_SEED = 3 * 10**9  # above every training (seed * 1e5 + i) and evaluation (1e9 + step) seed
 SATURATED = 0.95  # |action| above this counts as at the bound
 HISTOGRAM_BINS = 20
+PROBE_EPISODES = 60  # the run's last episodes that the probes see
+PROBE_HELD_OUT = 10  # of those, the last ones score the probes; the ones before fit them
+REPRESENTATIONS = ("proprio", "mae_tokens", "latent")
+PROBE_PENALTIES = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # ridge penalties per sample the probe tries
+PROBE_EVERY = 3  # the probes see every 3rd step of an episode (memory at the paper's size)
 
 
 @dataclass
 class Diagnosis:
-    """The four checks' figures (see the module docs); ``curves`` holds the series the figure
+    """The five checks' figures (see the module docs); ``curves`` holds the series the figure
     draws (the first expert episode, the imagination pairs, the action histograms)."""
 
     env_id: str
@@ -65,6 +76,7 @@ class Diagnosis:
     imagined_rmse: float
     imagined_std: float  # of the real H-step reward sums
     action_saturation: list[float]  # per quarter of training
+    probe_r2: dict[str, float]  # held-out R^2 of the reward from each representation (check 5)
     curves: dict[str, Any]
 
     def table(self) -> str:
@@ -83,6 +95,8 @@ class Diagnosis:
              f"{self.imagined_correlation:.2f}"),
             ("actions at +-1, per quarter of training",
              " ".join(f"{s:.2f}" for s in self.action_saturation)),
+            ("reward from (held-out R^2): " + ", ".join(self.probe_r2),
+             ", ".join(f"{r2:.2f}" for r2 in self.probe_r2.values())),
         ]  # fmt: skip
         width = max(len(name) for name, _ in rows)
         return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
@@ -163,6 +177,9 @@ def _episode_checks(agent: MWMAgent, episode: dict[str, np.ndarray]) -> dict[str
     reward = episode["reward"].astype(np.float64)
     real = np.array([reward[t + 1 : t + 1 + horizon].sum() for t in range(starts)])
     return {
+        "proprio": data["proprio"][0].cpu().numpy(),
+        "mae_tokens": tokens[0].flatten(1).cpu().numpy(),
+        "latent": feat.float().cpu().numpy(),
         "reward": reward,
         "predicted_reward": predicted.cpu().numpy().astype(np.float64),
         "value": value.cpu().numpy().astype(np.float64),
@@ -188,6 +205,60 @@ def _rewards(checks: list[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarra
     reward was received) left out."""
     real = np.concatenate([c["reward"][1:] for c in checks])
     return real, np.concatenate([c["predicted_reward"][1:] for c in checks])
+
+
+def probe_r2(
+    fit_x: np.ndarray, fit_y: np.ndarray, test_x: np.ndarray, test_y: np.ndarray,
+    width: int = 1024, seeds: int = 2,
+) -> float:  # fmt: skip
+    """Held-out R^2 of a nonlinear probe from ``x`` to ``y``: how much of ``y`` the
+    representation ``x`` carries. The probe is ridge regression on ``width`` random ReLU
+    features of the standardised inputs (closed form, so seconds even for thousands of input
+    dims), its penalty chosen on the last fifth of the fit set, the mean over ``seeds`` draws."""
+    mean, std = fit_x.mean(0), fit_x.std(0) + 1e-6
+    fit, test = (fit_x - mean) / std, (test_x - mean) / std
+    split = len(fit) * 4 // 5
+    scores = []
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        weight = rng.normal(0, 1 / np.sqrt(fit.shape[1]), (fit.shape[1], width))
+        bias = rng.uniform(-1, 1, width)
+        fit_h, test_h = (np.c_[np.maximum(x @ weight + bias, 0), np.ones(len(x))]
+                         for x in (fit, test))  # fmt: skip
+        validation = {
+            penalty: _r2(fit_h[split:] @ _ridge(fit_h[:split], fit_y[:split], penalty),
+                         fit_y[split:])
+            for penalty in PROBE_PENALTIES
+        }  # fmt: skip
+        penalty = max(validation, key=validation.get)
+        scores.append(_r2(test_h @ _ridge(fit_h, fit_y, penalty), test_y))
+    return float(np.mean(scores))
+
+
+def _ridge(inputs: np.ndarray, target: np.ndarray, penalty: float) -> np.ndarray:
+    """Least-squares weights with ``penalty`` per sample on their squared norm."""
+    gram = inputs.T @ inputs + penalty * len(inputs) * np.eye(inputs.shape[1])
+    return np.linalg.solve(gram, inputs.T @ target)
+
+
+def _r2(predicted: np.ndarray, real: np.ndarray) -> float:
+    return float(1 - np.mean((predicted - real) ** 2) / max(real.var(), 1e-12))
+
+
+def representation_probes(checks: list[dict[str, np.ndarray]]) -> dict[str, float]:
+    """Check 5 on the checked episodes of a run, in order: the last ``PROBE_HELD_OUT`` (at
+    least one) score, the ones before fit. Entry 0 of each episode (the reset) is left out."""
+    held_out = min(PROBE_HELD_OUT, len(checks) // 2)
+    if held_out < 1:
+        return {}
+    frames = lambda c, key: c[key][1::PROBE_EVERY]  # noqa: E731
+    part = lambda chosen, key: np.concatenate([frames(c, key) for c in chosen])  # noqa: E731
+    fit, test = checks[:-held_out], checks[-held_out:]
+    fit_y, test_y = part(fit, "reward"), part(test, "reward")
+    out = {"reward head": _r2(part(test, "predicted_reward"), test_y)}
+    for key in REPRESENTATIONS:
+        out[key] = probe_r2(part(fit, key), fit_y, part(test, key), test_y)
+    return out
 
 
 def action_saturation(replay_dir: Path, prefill: int, parts: int = 4) -> tuple[list, list]:
@@ -242,7 +313,9 @@ def diagnose(
     checks = [_episode_checks(agent, episode) for episode in recorded]
     joined = {key: np.concatenate([c[key] for c in checks]) for key in checks[0]}
     real_reward, head_reward = _rewards(checks)
-    own = [_episode_checks(agent, e) for e in recent_episodes(logdir / "replay", episodes)]
+    replay = logdir / "replay"
+    history = [_episode_checks(agent, e) for e in recent_episodes(replay, PROBE_EPISODES)]
+    own = [_episode_checks(agent, e) for e in recent_episodes(replay, episodes)]
     own_real, own_head = _rewards(own)
     shares, histograms = action_saturation(logdir / "replay", config.prefill)
     return Diagnosis(
@@ -262,8 +335,9 @@ def diagnose(
         imagined_rmse=_rmse(joined["imagined_sum"], joined["real_sum"]),
         imagined_std=float(joined["real_sum"].std()),
         action_saturation=shares,
+        probe_r2=representation_probes(history),
         curves={
-            "episode": {k: v.tolist() for k, v in checks[0].items()},
+            "episode": {k: v.tolist() for k, v in checks[0].items() if k not in REPRESENTATIONS},
             "imagined_sum": joined["imagined_sum"].tolist(),
             "real_sum": joined["real_sum"].tolist(),
             "action_histograms": histograms,
@@ -272,7 +346,7 @@ def diagnose(
 
 
 def save(diagnosis: Diagnosis, out: str | Path) -> list[Path]:
-    """``diagnosis.json`` and ``diagnosis.png`` (the four checks' panels) in folder ``out``."""
+    """``diagnosis.json`` and ``diagnosis.png`` (the five checks' panels) in folder ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -283,7 +357,7 @@ def save(diagnosis: Diagnosis, out: str | Path) -> list[Path]:
     data = asdict(diagnosis)
     (out / "diagnosis.json").write_text(json.dumps(data, indent=1) + "\n")
     episode = diagnosis.curves["episode"]
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4))
+    fig, axes = plt.subplots(1, 5, figsize=(22, 4))
     axes[0].plot(episode["reward"], label="env reward")
     axes[0].plot(episode["predicted_reward"], label="reward head")
     axes[0].set(title="1. reward, first expert episode", xlabel="step")
@@ -296,6 +370,11 @@ def save(diagnosis: Diagnosis, out: str | Path) -> list[Path]:
     for index, histogram in enumerate(diagnosis.curves["action_histograms"]):
         axes[3].plot(lows, histogram, label=f"quarter {index + 1}")
     axes[3].set(title="4. action components over training", xlabel="action", ylabel="share")
+    probes = diagnosis.probe_r2
+    axes[4].bar(range(len(probes)), list(probes.values()))
+    axes[4].set_xticks(range(len(probes)), list(probes), fontsize=8)
+    axes[4].axhline(0, color="k", linewidth=0.5)
+    axes[4].set(title="5. reward from each representation", ylabel="held-out R^2")
     for ax in (axes[0], axes[1], axes[3]):
         ax.legend(fontsize=8)
     fig.suptitle(f"{diagnosis.env_id}, MWM after {diagnosis.env_steps} env steps")
@@ -305,4 +384,13 @@ def save(diagnosis: Diagnosis, out: str | Path) -> list[Path]:
     return [out / "diagnosis.json", out / "diagnosis.png"]
 
 
-__all__ = ["HELD_OUT_SEED", "Diagnosis", "action_saturation", "diagnose", "return_to_go", "save"]
+__all__ = [
+    "HELD_OUT_SEED",
+    "Diagnosis",
+    "action_saturation",
+    "diagnose",
+    "probe_r2",
+    "representation_probes",
+    "return_to_go",
+    "save",
+]

@@ -1,4 +1,4 @@
-"""``lamp diagnose``: the four checks of an MWM task run, their parts on known inputs."""
+"""``lamp diagnose``: the five checks of an MWM task run, their parts on known inputs."""
 
 import json
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lamp_agents.cli import main
-from lamp_agents.mwm.diagnostics import action_saturation, return_to_go
+from lamp_agents.mwm.diagnostics import action_saturation, probe_r2, return_to_go
 from tests.agents.test_mwm import _cli
 
 
@@ -29,6 +29,17 @@ def test_action_saturation_drops_the_prefill_and_splits_training_in_order(tmp_pa
     assert histograms[2][0] == 1.0  # every component of the last episode in the lowest bin
 
 
+def test_the_probe_finds_a_nonlinear_reward_that_its_inputs_carry_and_none_in_noise():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (1200, 6))
+    target = -np.linalg.norm(x[:, :3] - x[:, 3:], axis=1)  # a reach reward: tip and target xyz
+    assert probe_r2(x[:1000], target[:1000], x[1000:], target[1000:]) > 0.8
+    tip_only = x[:, :3]  # the target's position missing: most of the reward cannot be told
+    assert probe_r2(tip_only[:1000], target[:1000], tip_only[1000:], target[1000:]) < 0.3
+    noise = rng.normal(size=1200)
+    assert probe_r2(x[:1000], noise[:1000], x[1000:], noise[1000:]) < 0.05
+
+
 def test_a_task_run_is_diagnosed_through_the_cli(tmp_path, capsys):
     logdir = tmp_path / "scratch"
     train = _cli("train", "--env", "LampReachTarget-v0", "--steps", "36", "--logdir", str(logdir))
@@ -45,6 +56,9 @@ def test_a_task_run_is_diagnosed_through_the_cli(tmp_path, capsys):
     for key in ("reward_rmse", "reward_std", "own_reward_rmse", "imagined_rmse", "value_to_return"):
         assert np.isfinite(saved[key]), key
     # tiny's prefill is 20 steps: two of the three 12-step episodes hold policy actions
+    # tiny: three episodes, the last one scores the probes fitted on the two before it
+    assert set(saved["probe_r2"]) == {"reward head", "proprio", "mae_tokens", "latent"}
+    assert all(np.isfinite(r2) and r2 <= 1 for r2 in saved["probe_r2"].values())
     shares = saved["action_saturation"]
     assert len(shares) == 2 and all(0 <= share <= 1 for share in shares)
     assert (logdir / "diagnosis" / "diagnosis.png").stat().st_size > 10_000
