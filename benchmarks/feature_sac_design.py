@@ -32,14 +32,17 @@ from lamp_rewards.models.builtin import FrameEncoder
 LAYOUTS, FIT_LAYOUTS, STEPS, EVERY = 60, 45, 40, 4
 
 
-def collect() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def collect(every: int = EVERY) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Front and wrist frames, proprio and target xyz of every ``every``-th random-action step
+    on ``LAYOUTS`` layouts, layout by layout (the first ``FIT_LAYOUTS`` are the probe's fit)."""
     env = gym.make("LampReachTarget-v0")
+    env.action_space.seed(0)
     front, wrist, state, goal = [], [], [], []
     for layout in range(LAYOUTS):
         obs, _ = env.reset(seed=layout)
         for step in range(STEPS):
             obs, *_ = env.step(env.action_space.sample())
-            if step % EVERY == 0:
+            if step % every == 0:
                 front.append(obs["image_front"])
                 wrist.append(obs["image_wrist"])
                 state.append(obs["state"])
@@ -47,10 +50,12 @@ def collect() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return np.stack(front), np.stack(wrist), np.stack(state), np.stack(goal)
 
 
-def probe_error(features: np.ndarray, state: np.ndarray, goal: np.ndarray) -> float:
+def probe_error(
+    features: np.ndarray, state: np.ndarray, goal: np.ndarray, every: int = EVERY
+) -> float:
     """Held-out mean distance (m) of the best ridge fit of the goal from features + proprio."""
     x = np.concatenate([features, state], axis=1)
-    n = FIT_LAYOUTS * (STEPS // EVERY)
+    n = FIT_LAYOUTS * (STEPS // every)
     x = (x - x[:n].mean(0)) / (x[:n].std(0) + 1e-6)
     centre = goal[:n].mean(0)
     best = np.inf

@@ -16,7 +16,8 @@ Defaults are the paper's "MAE Hyperparameters" table. Details taken from the LAM
 
 Deliberate differences from the reference: one frame per sample (the reference masks clips of
 4 frames with time embeddings), no CLS token, the state token always visible to the encoder,
-and the pixel loss on masked patches only (MAE's choice; the reference averages all patches).
+and the pixel loss on masked patches only (MAE's choice; ``masked_loss=False`` averages all
+patches as the MWM reference does; ``benchmarks/mae_design.py`` compares the two).
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ class MaskedAutoencoder(nn.Module):
         state_dim: int = PROPRIO_DIM + LANG_DIM,
         reward_prediction: bool = True,
         state_prediction: bool = True,
+        masked_loss: bool = True,
     ):
         super().__init__()
         if image_size % patch_size:
@@ -87,6 +89,7 @@ class MaskedAutoencoder(nn.Module):
         self.state_dim, self.mask_ratio = state_dim, mask_ratio
         self.view_masking = view_masking and cameras > 1
         self.reward_prediction, self.state_prediction = reward_prediction, state_prediction
+        self.masked_loss = masked_loss
         grid = image_size // patch_size
         self.tokens_per_view = grid * grid
         num_patches = cameras * self.tokens_per_view
@@ -183,8 +186,9 @@ class MaskedAutoencoder(nn.Module):
         """Masked reconstruction loss of one batch and its parts.
 
         ``images`` uint8 ``[B, V, H, W, 3]``, ``state`` ``[B, state_dim]``, ``reward`` ``[B]``
-        (skipped when ``None`` or without reward prediction). Pixel MSE on the masked patches,
-        plus MSE of the reward in symlog space and of the state token input, all scaled 1.
+        (skipped when ``None`` or without reward prediction). Pixel MSE on the masked patches
+        (on all of them if not ``masked_loss``), plus MSE of the reward in symlog space and of
+        the state token input, all scaled 1.
         """
         self._check(images, state)
         b, d = images.shape[0], self.decoder_embed.out_features
@@ -205,14 +209,17 @@ class MaskedAutoencoder(nn.Module):
         out = self.decoder(torch.cat([tokens, *extra], dim=1))
         num_patches = tokens.shape[1]
 
-        # Pixel loss on masked patches: target patches [B, V * N, p * p * 3], (row, col, RGB).
+        # Pixel loss: target patches [B, V * N, p * p * 3], (row, col, RGB).
         p, g = self.patch_size, self.image_size // self.patch_size
         target = x.view(b, self.cameras, g, p, g, p, 3)
         target = target.permute(0, 1, 2, 4, 3, 5, 6).reshape(b, num_patches, p * p * 3)
         pred = self.pixel_head(out[:, :num_patches]).float()
-        masked = torch.ones(b, num_patches, device=images.device).scatter(1, visible, 0.0)
         per_patch = (pred - target).square().mean(-1)
-        losses = {"mae_image": (per_patch * masked).sum() / masked.sum()}
+        if self.masked_loss:
+            masked = torch.ones(b, num_patches, device=images.device).scatter(1, visible, 0.0)
+            losses = {"mae_image": (per_patch * masked).sum() / masked.sum()}
+        else:
+            losses = {"mae_image": per_patch.mean()}
         if self.state_prediction:
             state_pred = self.state_head(out[:, num_patches]).float()
             losses["mae_state"] = F.mse_loss(state_pred, state.float())

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from lamp_agents.mwm.mae import MaskedAutoencoder
+from lamp_agents.mwm.mae import IMAGENET_MEAN, IMAGENET_STD, MaskedAutoencoder
 from lamp_agents.mwm.vit import Attention, Transformer, sincos_pos_embed_2d
 from lamp_agents.nets import Optimizer, OptimizerConfig
 
@@ -84,6 +84,30 @@ def test_visible_tokens_and_view_masking():
     assert (views != views[:, :1]).any(dim=1).float().mean() > 0.9
     with pytest.raises(ValueError, match="do not fit"):
         MaskedAutoencoder(**TINY, mask_ratio=0.25)  # 24 visible patches > one view's 16
+
+
+def test_the_pixel_loss_covers_the_masked_patches_or_all_of_them():
+    # Two flat views, a zero pixel head (it predicts 0 everywhere): each patch's error is the
+    # mean square of its view's standardised colour. At 75% masking, 8 of one view's 16
+    # patches are visible and the other view is hidden.
+    images = torch.zeros(B, V, 16, 16, 3, dtype=torch.uint8)
+    images[:, 1] = 255
+    state = torch.zeros(B, 6)
+    mean, std = torch.tensor(IMAGENET_MEAN), torch.tensor(IMAGENET_STD)
+    errors = [float(((value - mean) / std).square().mean()) for value in (0.0, 1.0)]
+    for masked in (True, False):
+        mae = MaskedAutoencoder(**TINY, mask_ratio=0.75, masked_loss=masked,
+                                reward_prediction=False, state_prediction=False)  # fmt: skip
+        torch.nn.init.zeros_(mae.pixel_head.weight)
+        torch.nn.init.zeros_(mae.pixel_head.bias)
+        torch.manual_seed(0)
+        shown = (mae._sample_visible(B, torch.device("cpu"))[:, 0] // N).tolist()
+        if masked:  # the hidden view's 16 patches and the shown view's other 8
+            expected = sum(16 * errors[1 - v] + 8 * errors[v] for v in shown) / (24 * B)
+        else:
+            expected = sum(errors) / 2
+        torch.manual_seed(0)  # the same visible patches
+        assert mae.loss(images, state)[0].item() == pytest.approx(expected, rel=1e-5)
 
 
 def test_optimizer_steps_lower_the_loss():
