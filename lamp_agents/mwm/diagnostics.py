@@ -17,11 +17,11 @@ and over training, from the run's replay (prefill excluded):
 4. **actions**: the share of action components within 0.05 of the bounds ±1 (a collapsed
    policy sits there) and their histogram, per quarter of the run's episodes;
 5. **representation**: how much of the reward the run's representations carry, whatever its
-   heads learned: a small MLP fitted from each (proprio alone, the frozen MAE's tokens, the
-   world model's latent) to the env reward on the run's last ``PROBE_EPISODES`` episodes but
-   the last ``PROBE_HELD_OUT``, scored (R^2) on those, beside the reward head's R^2 there. A
-   probe no better on the latent than on proprio says the model does not see what the reward
-   depends on.
+   heads learned: a nonlinear probe (:func:`probe_r2`) fitted from each (proprio alone, the
+   frozen MAE's tokens, the world model's latent) to the env reward on the run's last
+   ``PROBE_EPISODES`` episodes but the last ``PROBE_HELD_OUT``, scored (R^2) on those, beside
+   the reward head's R^2 there. A probe no better on the latent than on proprio says the model
+   does not see what the reward depends on.
 
 Correlations near 1 and small errors say the model and the critic see the task; a reward head
 that tracks the reward with a value that does not points at the actor-critic, and so on.
@@ -314,10 +314,10 @@ def diagnose(
     joined = {key: np.concatenate([c[key] for c in checks]) for key in checks[0]}
     real_reward, head_reward = _rewards(checks)
     replay = logdir / "replay"
-    history = [_episode_checks(agent, e) for e in recent_episodes(replay, PROBE_EPISODES)]
-    own = [_episode_checks(agent, e) for e in recent_episodes(replay, episodes)]
-    own_real, own_head = _rewards(own)
-    shares, histograms = action_saturation(logdir / "replay", config.prefill)
+    recent = recent_episodes(replay, max(PROBE_EPISODES, episodes))
+    history = [_episode_checks(agent, e) for e in recent]
+    own_real, own_head = _rewards(history[-episodes:])
+    shares, histograms = action_saturation(replay, config.prefill)
     return Diagnosis(
         env_id=env_id,
         env_steps=int(state["env_steps"]),
@@ -335,7 +335,7 @@ def diagnose(
         imagined_rmse=_rmse(joined["imagined_sum"], joined["real_sum"]),
         imagined_std=float(joined["real_sum"].std()),
         action_saturation=shares,
-        probe_r2=representation_probes(history),
+        probe_r2=representation_probes(history[-PROBE_EPISODES:]),
         curves={
             "episode": {k: v.tolist() for k, v in checks[0].items() if k not in REPRESENTATIONS},
             "imagined_sum": joined["imagined_sum"].tolist(),
