@@ -27,14 +27,16 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
 from feature_sac_design import FIT_LAYOUTS, STEPS, collect, probe_error
 
+from lamp_agents.mwm.agent import build_mae
 from lamp_agents.mwm.config import MWMConfig, get_config
 from lamp_agents.mwm.mae import MaskedAutoencoder
-from lamp_agents.nets import Optimizer
+from lamp_agents.nets import Optimizer, chunked
 
 EVERY = 1  # every step: 2,700 frames to train on
 BATCH = 128
@@ -45,18 +47,6 @@ VARIANTS = (
     (16, True, 0.95), (16, False, 0.95), (16, True, 0.8), (8, True, 0.95), (8, False, 0.95),
     (8, True, 0.75),
 )
-
-
-def build(config: MWMConfig, patch_size: int, masked_loss: bool, mask_ratio: float
-          ) -> MaskedAutoencoder:  # fmt: skip
-    c = config
-    return MaskedAutoencoder(
-        image_size=c.image_size, patch_size=patch_size, cameras=2, embed_dim=c.mae_embed_dim,
-        depth=c.mae_depth, heads=c.mae_heads, decoder_embed_dim=c.mae_decoder_embed_dim,
-        decoder_depth=c.mae_decoder_depth, decoder_heads=c.mae_decoder_heads,
-        mask_ratio=mask_ratio, early_conv=c.mae_early_conv, state_dim=10,
-        masked_loss=masked_loss,
-    )  # fmt: skip
 
 
 def train(mae: MaskedAutoencoder, images: torch.Tensor, state: torch.Tensor, reward: torch.Tensor,
@@ -74,11 +64,13 @@ def train(mae: MaskedAutoencoder, images: torch.Tensor, state: torch.Tensor, rew
 
 @torch.no_grad()
 def features(mae: MaskedAutoencoder, images: torch.Tensor, state: torch.Tensor) -> np.ndarray:
-    mae.eval()
-    out = [mae.features(images[i : i + 256], state[i : i + 256]).flatten(1)
-           for i in range(0, len(images), 256)]  # fmt: skip
-    mae.train()
-    return torch.cat(out).numpy()
+    return chunked(mae.features, images, state, chunk=256).flatten(1).numpy()
+
+
+def build(config: MWMConfig, patch_size: int, masked_loss: bool, mask_ratio: float
+          ) -> MaskedAutoencoder:  # fmt: skip
+    variant = replace(config, mae_patch_size=patch_size, mask_ratio=mask_ratio)
+    return build_mae(variant, state_dim=10, masked_loss=masked_loss)
 
 
 def main() -> None:

@@ -59,22 +59,7 @@ class MWMAgent(nn.Module):
         self.proprio_dim, self.lang_dim = _check_spaces(config, observation_space, action_space)
         self.action_dim = action_space.shape[0]
         c = config
-        self.mae = MaskedAutoencoder(
-            image_size=c.image_size,
-            patch_size=c.mae_patch_size,
-            cameras=len(c.camera_keys),
-            embed_dim=c.mae_embed_dim,
-            depth=c.mae_depth,
-            heads=c.mae_heads,
-            decoder_embed_dim=c.mae_decoder_embed_dim,
-            decoder_depth=c.mae_decoder_depth,
-            decoder_heads=c.mae_decoder_heads,
-            mask_ratio=c.mask_ratio,
-            early_conv=c.mae_early_conv,
-            state_dim=self.proprio_dim + self.lang_dim,
-            reward_prediction=c.mae_reward_prediction,
-            state_prediction=c.mae_state_prediction,
-        )
+        self.mae = build_mae(c, state_dim=self.proprio_dim + self.lang_dim)
         num_tokens = len(c.camera_keys) * (c.image_size // c.mae_patch_size) ** 2 + 1
         self.world_model = WorldModel(
             num_tokens, c.mae_embed_dim, self.action_dim, self.proprio_dim, c
@@ -311,6 +296,29 @@ class MWMAgent(nn.Module):
         return action.cpu().numpy(), (post, action)
 
 
+def build_mae(config: MWMConfig, state_dim: int, masked_loss: bool = True) -> MaskedAutoencoder:
+    """The MAE of ``config``, its state token ``state_dim`` wide (proprio + instruction);
+    ``masked_loss=False``: the pixel loss on all patches (see :class:`MaskedAutoencoder`)."""
+    c = config
+    return MaskedAutoencoder(
+        image_size=c.image_size,
+        patch_size=c.mae_patch_size,
+        cameras=len(c.camera_keys),
+        embed_dim=c.mae_embed_dim,
+        depth=c.mae_depth,
+        heads=c.mae_heads,
+        decoder_embed_dim=c.mae_decoder_embed_dim,
+        decoder_depth=c.mae_decoder_depth,
+        decoder_heads=c.mae_decoder_heads,
+        mask_ratio=c.mask_ratio,
+        early_conv=c.mae_early_conv,
+        state_dim=state_dim,
+        reward_prediction=c.mae_reward_prediction,
+        state_prediction=c.mae_state_prediction,
+        masked_loss=masked_loss,
+    )
+
+
 def _check_spaces(
     config: MWMConfig, observation_space: spaces.Space, action_space: spaces.Space
 ) -> tuple[int, int]:
@@ -335,4 +343,4 @@ def _check_spaces(
     return observation_space[config.state_key].shape[0], 0 if lang is None else lang.shape[0]
 
 
-__all__ = ["MWMAgent", "PolicyState"]
+__all__ = ["MWMAgent", "PolicyState", "build_mae"]
