@@ -6,7 +6,8 @@ Measures ``LampPretrain-v0`` (3 objects, both 64x64 cameras, texture randomizati
 downstream task with random actions (resets included), and, when panda-gym is installed,
 ``PandaPickAndPlace-v3`` rendering one 64x64 ``rgb_array`` image per step (TinyRenderer): the
 pixel rate a pybullet suite from PyPI gives. Target: ``LampPretrain-v0`` at 150 steps/s or more,
-at least 4x panda-gym's pixel rate.
+at least 4x panda-gym's pixel rate. It also times the procedural textures that randomize the
+pretraining scenes, made once per texture and cached, against one ``LampPretrain-v0`` step.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 import gymnasium as gym
 
 import lamp_envs  # noqa: F401  (registers the ids)
+from lamp_envs.randomization import TEXTURE_KINDS, procedural_texture
 
 
 def steps_per_second(env: gym.Env, steps: int, render: bool = False, seed: int = 0) -> float:
@@ -49,6 +51,13 @@ def panda_gym_pixels(steps: int) -> float | None:
     return rate
 
 
+def seconds_per_texture(count: int = 60) -> float:
+    start = time.perf_counter()
+    for i in range(count):
+        procedural_texture(TEXTURE_KINDS[i % len(TEXTURE_KINDS)], i)
+    return (time.perf_counter() - start) / count
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1500)
@@ -62,6 +71,9 @@ def main() -> None:
     baseline = panda_gym_pixels(args.steps)
     for env_id, rate in rates.items():
         print(f"{env_id:32s} {rate:7.1f} steps/s (front + wrist 64x64)")
+    texture = seconds_per_texture()
+    print(f"procedural texture (128 x 128): {1000 * texture:.1f} ms each, "
+          f"{texture * rates['LampPretrain-v0']:.2f} LampPretrain-v0 steps")
     if baseline is None:
         print("panda-gym not installed: pip install panda-gym for the baseline")
         return

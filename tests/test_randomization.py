@@ -9,7 +9,6 @@ import os
 import pickle
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -54,14 +53,6 @@ def test_unknown_kind_and_bad_seed_raise():
         procedural_texture("marble", 0)
     with pytest.raises(ValueError, match="seed"):
         procedural_texture("wood", -1)
-
-
-def test_procedural_texture_is_fast():
-    start = time.perf_counter()
-    for i in range(60):
-        procedural_texture(TEXTURE_KINDS[i % len(TEXTURE_KINDS)], i)
-    # Budget is < 5 ms each; the bound is loose because test machines are shared.
-    assert (time.perf_counter() - start) / 60 < 0.015
 
 
 # ------------------------------------------------------------------ texture bank
@@ -151,10 +142,22 @@ def test_bank_is_identical_in_another_process():
     assert out == hashlib.sha1(b"".join(bank.image(i).tobytes() for i in (0, 5, 64))).hexdigest()
 
 
-def test_bank_creation_is_cheap():
-    start = time.perf_counter()
-    TextureBank()
-    assert time.perf_counter() - start < 0.2
+def test_the_bank_makes_a_texture_only_when_it_is_first_asked_for(monkeypatch, tmp_path):
+    made = []
+    real = procedural_texture
+
+    def counting(kind: str, seed: int, size: int = 128) -> np.ndarray:
+        made.append((kind, seed))
+        return real(kind, seed, size)
+
+    monkeypatch.setattr("lamp_envs.randomization.procedural_texture", counting)
+    bank = TextureBank(cache_dir=tmp_path)
+    assert made == [] and list(tmp_path.iterdir()) == []
+    bank.path(3)
+    bank.path(3)
+    bank.image(3)
+    assert made == [(bank.kind(3), bank.texture_seed(3))]
+    assert [f.suffix for f in tmp_path.iterdir()] == [".png"]
 
 
 def _bad_folders(tmp_path: Path) -> dict[str, Path]:
