@@ -32,10 +32,13 @@ from lamp_rewards.models.builtin import FrameEncoder
 LAYOUTS, FIT_LAYOUTS, STEPS, EVERY = 60, 45, 40, 4
 
 
-def collect(every: int = EVERY) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Front and wrist frames, proprio and target xyz of every ``every``-th random-action step
-    on ``LAYOUTS`` layouts, layout by layout (the first ``FIT_LAYOUTS`` are the probe's fit)."""
-    env = gym.make("LampReachTarget-v0")
+def collect(
+    every: int = EVERY, image_size: int = 64
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Front and wrist frames (``image_size`` pixels square), proprio and target xyz of every
+    ``every``-th random-action step on ``LAYOUTS`` layouts, layout by layout (the first
+    ``FIT_LAYOUTS`` are the probe's fit)."""
+    env = gym.make("LampReachTarget-v0", image_size=image_size)
     env.action_space.seed(0)
     front, wrist, state, goal = [], [], [], []
     for layout in range(LAYOUTS):

@@ -21,6 +21,7 @@ pooled to 16 x 16.
     python benchmarks/mae_design.py                 # about 30 min on 1 thread
     python benchmarks/mae_design.py --steps 300     # quicker, noisier
     python benchmarks/mae_design.py --variants 0 2  # some of VARIANTS
+    python benchmarks/mae_design.py --image-size 128 --variants 0 2   # the paper's resolution
 """
 
 from __future__ import annotations
@@ -76,13 +77,15 @@ def build(config: MWMConfig, patch_size: int, masked_loss: bool, mask_ratio: flo
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=1000, help="MAE steps per variant")
+    parser.add_argument("--image-size", type=int, default=64,
+                        help="frame size (the small preset's 64; the paper's MAE sees 128)")
     parser.add_argument("--variants", type=int, nargs="+", default=range(len(VARIANTS)),
                         help=f"indices into VARIANTS {VARIANTS}")  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    front, wrist, state, goal = collect(EVERY)
-    config = get_config("small")
+    front, wrist, state, goal = collect(EVERY, args.image_size)
+    config = get_config("small", image_size=args.image_size)
     images = torch.as_tensor(np.stack([front, wrist], axis=1))
     proprio = torch.as_tensor(state)
     # the task's reward (minus the tip's distance to the target) for the MAE's reward head
@@ -91,7 +94,8 @@ def main() -> None:
     spread = float(np.linalg.norm(goal[fit:] - goal.mean(0), axis=1).mean())
     print(f"target position from MAE features + proprio, held-out error over "
           f"{len(goal) - fit} frames (guessing the mean: {100 * spread:.1f} cm; success needs "
-          f"< 3 cm); {args.steps} MAE steps of {BATCH} frames per variant, 1 thread")  # fmt: skip
+          f"< 3 cm); {args.image_size}-px frames, {args.steps} MAE steps of {BATCH} frames per "
+          f"variant, 1 thread")  # fmt: skip
 
     def report(name: str, feats: np.ndarray, seconds: float | None = None) -> None:
         error = probe_error(feats, state, goal, EVERY)
