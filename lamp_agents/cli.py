@@ -167,20 +167,41 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
     """The handler of ``lamp NAME``: the chosen agent's own function, usage errors as exit 2."""
 
     def handler(args: argparse.Namespace) -> int:
+        chosen, args.agent = args.agent, args.agent or DEFAULT_AGENT
         module = importlib.import_module(AGENTS[args.agent])
         try:
             return getattr(module, name)(args)
-        except (ValueError, OSError, LogdirInUse) as error:  # OSError: a bad or unwritable path
+        except ValueError as error:
+            parser.error(str(error) + ("" if chosen else _other_agent_hint(args)))
+        except (OSError, LogdirInUse) as error:  # OSError: a bad or unwritable path
             parser.error(str(error))
 
     return handler
+
+
+def _other_agent_hint(args: argparse.Namespace) -> str:
+    """Where ``--preset`` / ``--set`` fail for the default agent but suit another one (``lamp
+    pretrain --preset small --set rssm_deter=128`` means MWM), say which ``--agent`` to add."""
+    if args.preset is None and not args.set:
+        return ""
+    for other, module_name in AGENTS.items():
+        if other == args.agent:
+            continue
+        try:
+            importlib.import_module(module_name).config(args)
+        except ValueError:
+            continue
+        return f" (the {other} agent takes these settings: add --agent {other})"
+    return ""
 
 
 def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     """What every agent command takes: the agent, its config, the run's settings."""
     from lamp_rewards import MODEL_LOADERS
 
-    parser.add_argument("--agent", default=DEFAULT_AGENT, choices=list(AGENTS))
+    parser.add_argument(
+        "--agent", choices=list(AGENTS), help=f"the agent (default: {DEFAULT_AGENT})"
+    )
     parser.add_argument("--preset", help="the agent's preset (see below)")
     parser.add_argument(
         "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override config fields"

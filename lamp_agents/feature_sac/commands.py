@@ -23,7 +23,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     return overrides
 
 
-def _config(args: argparse.Namespace) -> FeatureSACConfig:
+def config(args: argparse.Namespace) -> FeatureSACConfig:
+    """The config ``--preset`` and ``--set`` name (a ``ValueError`` says what is wrong)."""
     return get_config(args.preset or "default", **_overrides(args))
 
 
@@ -40,7 +41,7 @@ def train(args: argparse.Namespace) -> int:
     from lamp_agents.feature_sac.train import train_from_scratch
 
     train_from_scratch(
-        args.env, _config(args), args.steps, args.logdir, seed=args.seed,
+        args.env, config(args), args.steps, args.logdir, seed=args.seed,
         reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
         eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
     )  # fmt: skip
@@ -56,7 +57,7 @@ def pretrain(args: argparse.Namespace) -> int:
             f"feature-SAC pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {args.env!r}"
         )
     run(
-        _config(args), args.steps, args.logdir, seed=args.seed, prompt_style=args.prompt_style,
+        config(args), args.steps, args.logdir, seed=args.seed, prompt_style=args.prompt_style,
         reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
         eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
     )  # fmt: skip
@@ -77,4 +78,4 @@ def finetune(args: argparse.Namespace) -> int:
     return _report(args.logdir)
 
 
-__all__ = ["finetune", "pretrain", "train"]
+__all__ = ["config", "finetune", "pretrain", "train"]

@@ -28,6 +28,13 @@ def _reward_model(args: argparse.Namespace) -> Any:
     return load_reward_model(args.reward_model, args.reward_checkpoint, device=args.device)
 
 
+def config(args: argparse.Namespace) -> MWMConfig:
+    """The config ``--preset`` and ``--set`` name (a ``ValueError`` says what is wrong)."""
+    from lamp_agents.mwm.config import get_config
+
+    return get_config(args.preset or DEFAULT_PRESET, **parse_assignments(MWMConfig, args.set))
+
+
 def _print_result(result: Any) -> int:
     print(
         f"{result.logdir}: {result.env_steps} env steps, {result.episodes} episodes, "
@@ -39,12 +46,10 @@ def _print_result(result: Any) -> int:
 
 
 def train(args: argparse.Namespace) -> int:
-    from lamp_agents.mwm.config import get_config
     from lamp_agents.mwm.train import train_from_scratch
 
-    config = get_config(args.preset or DEFAULT_PRESET, **parse_assignments(MWMConfig, args.set))
     result = train_from_scratch(
-        config,
+        config(args),
         args.env,
         args.logdir,
         steps=args.steps,
@@ -58,12 +63,10 @@ def train(args: argparse.Namespace) -> int:
 
 
 def pretrain(args: argparse.Namespace) -> int:
-    from lamp_agents.mwm.config import get_config
     from lamp_agents.mwm.train import pretrain as run
 
-    config = get_config(args.preset or DEFAULT_PRESET, **parse_assignments(MWMConfig, args.set))
     result = run(
-        config,
+        config(args),
         args.logdir,
         env_id=args.env,
         steps=args.steps,
@@ -98,4 +101,4 @@ def finetune(args: argparse.Namespace) -> int:
     return _print_result(result)
 
 
-__all__ = ["finetune", "pretrain", "train"]
+__all__ = ["config", "finetune", "pretrain", "train"]

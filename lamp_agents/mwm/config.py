@@ -18,6 +18,16 @@ from lamp_agents.settings import SideBySideEvaluation
 EXPLORATIONS = ("p2e", "rnd", "none")
 
 
+# int fields where 0 means "none" (no prefill, no chunking); every other int must be positive
+ZERO_ALLOWED = frozenset({"prefill", "frame_chunk", "imag_chunk"})
+# (field, lowest, highest) of the rates and fractions
+UNIT_INTERVAL = (
+    ("kl_balance", 0.0, 1.0), ("discount", 0.0, 1.0), ("discount_lambda", 0.0, 1.0),
+    ("actor_grad_mix", 0.0, 1.0), ("slow_target_fraction", 0.0, 1.0),
+    ("reward_norm_momentum", 0.0, 1.0), ("p2e_norm_momentum", 0.0, 1.0),
+)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class MWMConfig(SideBySideEvaluation):
     name: str = "paper"
@@ -112,6 +122,25 @@ class MWMConfig(SideBySideEvaluation):
     compile: bool = False  # torch.compile the big networks (GPU; minutes to start on a CPU)
 
     def __post_init__(self) -> None:
+        """Refuse values that would fail much later, inside a network or a loop (a ``--set``
+        typo should not cost a prefill)."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type == "int" and value < (0 if f.name in ZERO_ALLOWED else 1):
+                least = "non-negative" if f.name in ZERO_ALLOWED else "positive"
+                raise ValueError(f"{f.name} must be a {least} integer, got {value}")
+            if f.name.endswith("_layers") and (not value or min(value) <= 0):
+                raise ValueError(f"{f.name} must be positive layer widths, got {value}")
+        for name, low, high in UNIT_INTERVAL:
+            if not low <= getattr(self, name) <= high:
+                raise ValueError(f"{name} must be in [{low}, {high}], got {getattr(self, name)}")
+        if not 0.0 <= self.mask_ratio < 1.0:
+            raise ValueError(f"mask_ratio must be in [0, 1), got {self.mask_ratio}")
+        for dim, heads in (("mae_embed_dim", "mae_heads"), ("mae_decoder_embed_dim",
+                           "mae_decoder_heads"), ("wm_vit_embed_dim", "wm_vit_heads")):  # fmt: skip
+            if getattr(self, dim) % getattr(self, heads):
+                raise ValueError(f"{dim} {getattr(self, dim)} is not a multiple of {heads} "
+                                 f"{getattr(self, heads)}")  # fmt: skip
         if self.exploration not in EXPLORATIONS:
             raise ValueError(
                 f"exploration must be one of {EXPLORATIONS}, got {self.exploration!r}"
@@ -125,8 +154,6 @@ class MWMConfig(SideBySideEvaluation):
                 "p2e_norm_momentum must be the paper's 1.0 (a fixed scale) when imag_chunk is set:"
                 " a running normaliser would update once per chunk; set imag_chunk=0"
             )
-        if self.eval_envs < 1:
-            raise ValueError(f"eval_envs must be >= 1, got {self.eval_envs}")
         if self.rnd_image_key not in self.camera_keys:
             raise ValueError(f"rnd_image_key {self.rnd_image_key!r} is not in {self.camera_keys}")
         if self.image_size % self.mae_patch_size:

@@ -151,6 +151,24 @@ def test_chunked_imagination_needs_the_fixed_intrinsic_scale():
         get_config("tiny", imag_chunk=3, p2e_norm_momentum=0.99)
     get_config("tiny", imag_chunk=0, p2e_norm_momentum=0.99)
 
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("rssm_deter", -1, "rssm_deter must be a positive integer"),
+        ("batch", 0, "batch must be a positive integer"),
+        ("prefill", -1, "prefill must be a non-negative integer"),
+        ("actor_layers", (), "actor_layers must be positive layer widths"),
+        ("discount", 1.5, r"discount must be in \[0.0, 1.0\]"),
+        ("mask_ratio", 1.0, r"mask_ratio must be in \[0, 1\)"),
+        ("mae_heads", 3, "mae_embed_dim .* is not a multiple of mae_heads 3"),
+    ],
+)
+def test_the_config_refuses_values_that_would_fail_inside_a_network(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        get_config("small", **{field: value})
+    get_config("small", prefill=0, frame_chunk=0)  # 0 means none for these
+
 def test_rnd_exploration_mixes_its_bonus_into_the_training_reward():
     # RND's Nature-CNN needs 36 px or more
     config = get_config("tiny", exploration="rnd", alpha=0.9, image_size=64, mae_patch_size=16)
@@ -357,6 +375,14 @@ def test_any_config_field_is_set_from_the_cli_and_saved(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(_cli("pretrain", "--logdir", str(tmp_path / "bad"), "--set", "no_such_field=1"))
     assert "no_such_field" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # the command without --agent: feature-SAC's fields
+        main(["pretrain", "--preset", "small", "--set", "rssm_deter=128", "--logdir",
+              str(tmp_path / "default_agent")])  # fmt: skip
+    error = capsys.readouterr().err
+    assert "has no field 'rssm_deter'" in error and "add --agent mwm" in error
+    with pytest.raises(SystemExit):  # a field no agent has gets no hint
+        main(["pretrain", "--set", "no_such_field=1", "--logdir", str(tmp_path / "none")])
+    assert "--agent" not in capsys.readouterr().err.splitlines()[-1]
 
 
 def test_cli_errors_are_clear(tmp_path, capsys):
