@@ -17,7 +17,7 @@ import time
 
 import gymnasium as gym
 
-import lamp_envs  # noqa: F401  (registers the ids)
+import lamp_envs
 from lamp_envs.randomization import TEXTURE_KINDS, procedural_texture
 
 
@@ -64,7 +64,7 @@ def main() -> None:
     parser.add_argument("--task", default="LampPickAndLift-v0", help="the downstream task")
     args = parser.parse_args()
     rates = {}
-    for env_id in ("LampPretrain-v0", args.task):
+    for env_id in (lamp_envs.PRETRAIN_ENV_ID, args.task):
         env = gym.make(env_id)
         rates[env_id] = steps_per_second(env, args.steps)
         env.close()
@@ -73,7 +73,7 @@ def main() -> None:
         print(f"{env_id:32s} {rate:7.1f} steps/s (front + wrist 64x64)")
     texture = seconds_per_texture()
     print(f"procedural texture (128 x 128): {1000 * texture:.1f} ms each, "
-          f"{texture * rates['LampPretrain-v0']:.2f} LampPretrain-v0 steps")
+          f"{texture * rates[lamp_envs.PRETRAIN_ENV_ID]:.2f} {lamp_envs.PRETRAIN_ENV_ID} steps")
     if baseline is None:
         print("panda-gym not installed: pip install panda-gym for the baseline")
         return
