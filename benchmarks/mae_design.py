@@ -16,12 +16,16 @@ encoder sees 1 patch of 32) and the paper's 8 x 8 grid (8-pixel patches: 6 of 12
 loss on masked patches only or on all patches (the MWM reference's ``masked_decoder_loss=False``),
 the 4 x 4 grid masked 80% (6 of 32 visible), and the 8 x 8 grid masked 75% (the MWM
 reference's 64-pixel setting; 32 of 128 visible). Baselines: the untrained MAE, raw pixels
-pooled to 16 x 16.
+pooled to 16 x 16. ``--image-size`` renders larger frames (the paper's 128 px),
+``--reward-multiplier`` gives the reward in other units and ``--reward-weight`` scales the MAE's
+reward-prediction loss (``mae_reward_scale``): the one signal in its objective that depends on
+the target.
 
     python benchmarks/mae_design.py                 # about 30 min on 1 thread
     python benchmarks/mae_design.py --steps 300     # quicker, noisier
     python benchmarks/mae_design.py --variants 0 2  # some of VARIANTS
     python benchmarks/mae_design.py --image-size 128 --variants 0 2   # the paper's resolution
+    python benchmarks/mae_design.py --variants 0 --reward-weight 100  # mae_reward_scale=100
 """
 
 from __future__ import annotations
@@ -79,23 +83,30 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000, help="MAE steps per variant")
     parser.add_argument("--image-size", type=int, default=64,
                         help="frame size (the small preset's 64; the paper's MAE sees 128)")
+    parser.add_argument("--reward-multiplier", type=float, default=1.0,
+                        help="multiplies the reward itself (100: in cm instead of m)")
+    parser.add_argument("--reward-weight", type=float, default=1.0,
+                        help="the MAE's reward loss scale (mae_reward_scale; the paper's 1)")
     parser.add_argument("--variants", type=int, nargs="+", default=range(len(VARIANTS)),
                         help=f"indices into VARIANTS {VARIANTS}")  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
     front, wrist, state, goal = collect(EVERY, args.image_size)
-    config = get_config("small", image_size=args.image_size)
+    config = get_config("small", image_size=args.image_size, mae_reward_scale=args.reward_weight)
     images = torch.as_tensor(np.stack([front, wrist], axis=1))
     proprio = torch.as_tensor(state)
     # the task's reward (minus the tip's distance to the target) for the MAE's reward head
-    reward = torch.as_tensor(-np.linalg.norm(state[:, 1:4] - goal, axis=1), dtype=torch.float32)
+    distance = np.linalg.norm(state[:, 1:4] - goal, axis=1)
+    reward = torch.as_tensor(-args.reward_multiplier * distance, dtype=torch.float32)
     fit = FIT_LAYOUTS * (STEPS // EVERY)
     spread = float(np.linalg.norm(goal[fit:] - goal.mean(0), axis=1).mean())
     print(f"target position from MAE features + proprio, held-out error over "
           f"{len(goal) - fit} frames (guessing the mean: {100 * spread:.1f} cm; success needs "
-          f"< 3 cm); {args.image_size}-px frames, {args.steps} MAE steps of {BATCH} frames per "
-          f"variant, 1 thread")  # fmt: skip
+          f"< 3 cm); {args.image_size}-px frames, reward x {args.reward_multiplier:g}, reward "
+          f"loss x {args.reward_weight:g}, {args.steps} MAE steps of {BATCH} frames per variant, "
+          f"1 thread")  # fmt: skip
+    as_small = (args.image_size, args.reward_multiplier, args.reward_weight) == (64, 1.0, 1.0)
 
     def report(name: str, feats: np.ndarray, seconds: float | None = None) -> None:
         error = probe_error(feats, state, goal, EVERY)
@@ -115,7 +126,8 @@ def main() -> None:
         grid = config.image_size // patch
         name = (f"{grid} x {grid} tokens/view, {mae.num_visible} of {2 * grid * grid} visible, "
                 f"loss on {'masked' if masked else 'all'} patches")  # fmt: skip
-        report(name + (" (small)" if index == 0 else ""), features(mae, images, proprio), seconds)
+        name += " (small)" if index == 0 and as_small else ""
+        report(name, features(mae, images, proprio), seconds)
 
 
 if __name__ == "__main__":

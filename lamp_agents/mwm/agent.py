@@ -316,6 +316,7 @@ def build_mae(config: MWMConfig, state_dim: int, masked_loss: bool = True) -> Ma
         reward_prediction=c.mae_reward_prediction,
         state_prediction=c.mae_state_prediction,
         masked_loss=masked_loss,
+        reward_scale=c.mae_reward_scale,
     )
 
 

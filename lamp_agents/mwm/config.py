@@ -67,6 +67,7 @@ class MWMConfig(SideBySideEvaluation):
     reward_scale: float = 1.0
     discount_scale: float = 1.0
     proprio_scale: float = 1.0
+    mae_reward_scale: float = 1.0  # "MAE Reward" (the MAE's reward-prediction loss)
     model_optimizer: OptimizerConfig = OptimizerConfig(lr=3e-4)
     # --- actor critic (Table "Actor Critic Hyperparameters") ------------------------------
     actor_layers: tuple[int, ...] = (512, 512, 512, 512)

@@ -79,6 +79,7 @@ class MaskedAutoencoder(nn.Module):
         reward_prediction: bool = True,
         state_prediction: bool = True,
         masked_loss: bool = True,
+        reward_scale: float = 1.0,
     ):
         super().__init__()
         if image_size % patch_size:
@@ -89,7 +90,7 @@ class MaskedAutoencoder(nn.Module):
         self.state_dim, self.mask_ratio = state_dim, mask_ratio
         self.view_masking = view_masking and cameras > 1
         self.reward_prediction, self.state_prediction = reward_prediction, state_prediction
-        self.masked_loss = masked_loss
+        self.masked_loss, self.reward_scale = masked_loss, reward_scale
         grid = image_size // patch_size
         self.tokens_per_view = grid * grid
         num_patches = cameras * self.tokens_per_view
@@ -188,7 +189,7 @@ class MaskedAutoencoder(nn.Module):
         ``images`` uint8 ``[B, V, H, W, 3]``, ``state`` ``[B, state_dim]``, ``reward`` ``[B]``
         (skipped when ``None`` or without reward prediction). Pixel MSE on the masked patches
         (on all of them if not ``masked_loss``), plus MSE of the reward in symlog space and of
-        the state token input, all scaled 1.
+        the state token input, scaled 1, 1 and ``reward_scale``.
         """
         self._check(images, state)
         b, d = images.shape[0], self.decoder_embed.out_features
@@ -227,7 +228,8 @@ class MaskedAutoencoder(nn.Module):
             if reward.shape != (b,) or not torch.isfinite(reward).all():
                 raise ValueError(f"reward must be finite [{b}], got {list(reward.shape)}")
             reward_pred = self.reward_head(out[:, -1, :]).float().squeeze(-1)
-            losses["mae_reward"] = F.mse_loss(reward_pred, symlog(reward.float()))
+            error = F.mse_loss(reward_pred, symlog(reward.float()))
+            losses["mae_reward"] = self.reward_scale * error
         total = sum(losses.values())
         return total, {f"{k}_loss": v.item() for k, v in losses.items()}
 

@@ -110,6 +110,19 @@ def test_the_pixel_loss_covers_the_masked_patches_or_all_of_them():
         assert mae.loss(images, state)[0].item() == pytest.approx(expected, rel=1e-5)
 
 
+def test_the_reward_loss_is_the_symlog_error_times_its_scale():
+    # A zero reward head predicts 0, so the error is the mean square of symlog(reward).
+    images, state, reward = make_batch()
+    expected = float((torch.sign(reward) * torch.log1p(reward.abs())).square().mean())
+    for scale in (1.0, 250.0):
+        mae = MaskedAutoencoder(**TINY, reward_scale=scale)
+        torch.nn.init.zeros_(mae.reward_head.weight)
+        torch.nn.init.zeros_(mae.reward_head.bias)
+        loss, metrics = mae.loss(images, state, reward)
+        assert metrics["mae_reward_loss"] == pytest.approx(scale * expected, rel=1e-5)
+        assert loss.item() == pytest.approx(sum(metrics.values()), rel=1e-5)
+
+
 def test_optimizer_steps_lower_the_loss():
     torch.manual_seed(0)
     mae = MaskedAutoencoder(**TINY, mask_ratio=0.75)
