@@ -132,11 +132,13 @@ class MWMConfig(SideBySideEvaluation):
                 raise ValueError(f"{f.name} must be a {least} integer, got {value}")
             if f.name.endswith("_layers") and (not value or min(value) <= 0):
                 raise ValueError(f"{f.name} must be positive layer widths, got {value}")
+            if f.name.endswith("_scale") and value < 0:  # the loss scales
+                raise ValueError(f"{f.name} must be >= 0, got {value}")
         for name, low, high in UNIT_INTERVAL:
             if not low <= getattr(self, name) <= high:
                 raise ValueError(f"{name} must be in [{low}, {high}], got {getattr(self, name)}")
-        if not 0.0 <= self.mask_ratio < 1.0:
-            raise ValueError(f"mask_ratio must be in [0, 1), got {self.mask_ratio}")
+        if not 0.0 < self.mask_ratio < 1.0:
+            raise ValueError(f"mask_ratio must be in (0, 1), got {self.mask_ratio}")
         for dim, heads in (("mae_embed_dim", "mae_heads"), ("mae_decoder_embed_dim",
                            "mae_decoder_heads"), ("wm_vit_embed_dim", "wm_vit_heads")):  # fmt: skip
             if getattr(self, dim) % getattr(self, heads):

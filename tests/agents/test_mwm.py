@@ -160,7 +160,8 @@ def test_chunked_imagination_needs_the_fixed_intrinsic_scale():
         ("prefill", -1, "prefill must be a non-negative integer"),
         ("actor_layers", (), "actor_layers must be positive layer widths"),
         ("discount", 1.5, r"discount must be in \[0.0, 1.0\]"),
-        ("mask_ratio", 1.0, r"mask_ratio must be in \[0, 1\)"),
+        ("mask_ratio", 1.0, r"mask_ratio must be in \(0, 1\)"),
+        ("mae_reward_scale", -1.0, "mae_reward_scale must be >= 0"),
         ("mae_heads", 3, "mae_embed_dim .* is not a multiple of mae_heads 3"),
     ],
 )
