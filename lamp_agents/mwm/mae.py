@@ -12,7 +12,8 @@ Defaults are the paper's "MAE Hyperparameters" table. Details taken from the LAM
   ``embed_dim / 2^(n - i)``, ReLU) then a 1x1 convolution, one token per ``patch_size`` pixels;
 - view masking hides one randomly chosen camera entirely, then the visible tokens are drawn
   from the other views' patches (MV-MWM), so the encoder learns to infer one view from another;
-- the reward is regressed in symlog space from a learned reward query token of the decoder.
+- the reward is regressed in symlog space from a learned reward query token of the decoder, its
+  loss scaled by ``reward_scale`` (the paper's "MAE Reward" loss scale, 1).
 
 Deliberate differences from the reference: one frame per sample (the reference masks clips of
 4 frames with time embeddings), no CLS token, the state token always visible to the encoder,
