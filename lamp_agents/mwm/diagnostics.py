@@ -310,12 +310,14 @@ def diagnose(
                      "reward", device)  # fmt: skip
     load_into(agent, state, parts=["mae", "world_model", "actor_critic"], optimizers=False)
     agent.eval()
-    checks = [_episode_checks(agent, episode) for episode in recorded]
-    joined = {key: np.concatenate([c[key] for c in checks]) for key in checks[0]}
-    real_reward, head_reward = _rewards(checks)
     replay = logdir / "replay"
     recent = recent_episodes(replay, max(PROBE_EPISODES, episodes))
-    history = [_episode_checks(agent, e) for e in recent]
+    with torch.random.fork_rng():  # the posterior's samples: the same figures on every call
+        torch.manual_seed(0)
+        checks = [_episode_checks(agent, episode) for episode in recorded]
+        history = [_episode_checks(agent, e) for e in recent]
+    joined = {key: np.concatenate([c[key] for c in checks]) for key in checks[0]}
+    real_reward, head_reward = _rewards(checks)
     own_real, own_head = _rewards(history[-episodes:])
     shares, histograms = action_saturation(replay, config.prefill)
     return Diagnosis(

@@ -55,13 +55,15 @@ def test_a_task_run_is_diagnosed_through_the_cli(tmp_path, capsys):
     assert len(episode["reward"]) == len(episode["value"]) == 13  # 12 steps + the reset
     for key in ("reward_rmse", "reward_std", "own_reward_rmse", "imagined_rmse", "value_to_return"):
         assert np.isfinite(saved[key]), key
-    # tiny's prefill is 20 steps: two of the three 12-step episodes hold policy actions
     # tiny: three episodes, the last one scores the probes fitted on the two before it
     assert set(saved["probe_r2"]) == {"reward head", "proprio", "mae_tokens", "latent"}
     assert all(np.isfinite(r2) and r2 <= 1 for r2 in saved["probe_r2"].values())
+    # tiny's prefill is 20 steps: two of the three 12-step episodes hold policy actions
     shares = saved["action_saturation"]
     assert len(shares) == 2 and all(0 <= share <= 1 for share in shares)
     assert (logdir / "diagnosis" / "diagnosis.png").stat().st_size > 10_000
+    assert main([*argv, "--out", str(tmp_path / "again")]) == 0  # the same figures again
+    assert json.loads((tmp_path / "again" / "diagnosis.json").read_text()) == saved
 
 
 def test_diagnosing_a_pretraining_is_a_clear_error(tmp_path, capsys):
