@@ -85,9 +85,9 @@ PRESETS: dict[str, ExperimentConfig] = {
         arms=("scratch", "p2e", "lamp"),
     ),
     # Two tasks x three seeds x four arms, the envs' 150-step episodes, sized for 2 workers
-    # in 2 hours; at 10k steps scratch solves reach and is learning push (see the README).
+    # in 2 hours on a 2-core AVX2 CPU (33 units; see the README for what it measured).
     "small": ExperimentConfig(
-        name="small", pretrain_steps=6_000, finetune_steps=10_000, eval_every=2_500,
+        name="small", pretrain_steps=3_000, finetune_steps=8_000, eval_every=2_000,
         tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
     ),
     # The README's reference table: feature-SAC from scratch on all eight tasks, three seeds.

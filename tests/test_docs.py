@@ -1,0 +1,28 @@
+"""The README's links and figures point at files the repository holds (a figure named in the
+README but never committed shows as a broken image on the project page)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LINK = re.compile(r"\]\(([^)\s]+)\)")  # [text](target) and ![alt](target)
+
+
+def local_targets(markdown: str) -> list[str]:
+    """Link targets that name a path in the repository: not a URL, not an in-page anchor."""
+    targets = [match.group(1).split("#")[0] for match in LINK.finditer(markdown)]
+    return [t for t in targets if t and "://" not in t and not t.startswith("mailto:")]
+
+
+def test_local_targets_finds_paths_and_skips_urls_and_anchors():
+    text = "![a](docs/x.png) [b](#use) [c](https://example.org/y.png) [d](examples/e.py#L3)"
+    assert local_targets(text) == ["docs/x.png", "examples/e.py"]
+
+
+def test_every_file_the_readme_links_exists():
+    targets = local_targets((ROOT / "README.md").read_text())
+    assert any(t.endswith(".png") for t in targets)  # the README shows figures
+    missing = [t for t in targets if not (ROOT / t).exists()]
+    assert not missing, f"README.md links files that are not in the repository: {missing}"
