@@ -189,8 +189,8 @@ class MaskedAutoencoder(nn.Module):
 
         ``images`` uint8 ``[B, V, H, W, 3]``, ``state`` ``[B, state_dim]``, ``reward`` ``[B]``
         (skipped when ``None`` or without reward prediction). Pixel MSE on the masked patches
-        (on all of them if not ``masked_loss``), plus MSE of the reward in symlog space and of
-        the state token input, scaled 1, 1 and ``reward_scale``.
+        (on all of them if not ``masked_loss``) and MSE of the state token input, both scaled 1,
+        plus MSE of the reward in symlog space, scaled ``reward_scale``.
         """
         self._check(images, state)
         b, d = images.shape[0], self.decoder_embed.out_features
