@@ -7,7 +7,11 @@ from __future__ import annotations
 
 import gymnasium
 
-from lamp_envs.tasks import TASKS, WaypointExpert
+from lamp_envs.quiet import quiet_import
+
+quiet_import("pybullet")  # before any module of the package imports it: no build banner
+
+from lamp_envs.tasks import TASKS, WaypointExpert  # noqa: E402
 
 MAX_EPISODE_STEPS = 150
 
