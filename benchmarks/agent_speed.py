@@ -12,7 +12,7 @@ values). Two paths are timed in the same run, on the same weights' shapes:
 
 - straightforward: fp32, the Plan2Explore ensemble as a Python loop over its members, every
   batch in one piece;
-- package: bf16 autocast where the device has native bf16 (AVX-512 / AMX CPUs, GPUs; an AVX2
+- package: bf16 autocast where the device has native bf16 (AVX512-BF16 / AMX CPUs, GPUs; an AVX2
   CPU emulates it, slower than fp32, so there it stays fp32), the ensemble as one batched
   matmul per layer, and (``paper`` preset) big batches in chunks that keep temporaries small
   (``frame_chunk``, ``imag_chunk``: on a CPU, fresh GB-sized tensors cost more in page faults
@@ -44,7 +44,7 @@ import torch
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.config import MWMConfig, get_config
 from lamp_agents.mwm.envs import lamp_spaces
-from lamp_rewards import bf16_pays
+from lamp_rewards import bf16_pays, describe_bf16
 
 LANG_DIM = 384  # the built-in model's instruction embedding
 
@@ -183,9 +183,9 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(
-        f"device {args.device}, {args.threads} torch threads, best of {args.repeats}, package "
-        f"bf16 {'on' if bf16_pays(args.device) else 'off'} "
-        f"(CPU capability {torch.backends.cpu.get_cpu_capability()})"
+        f"device {args.device}, {args.threads} torch threads, best of {args.repeats}, CPU "
+        f"capability {torch.backends.cpu.get_cpu_capability()}; package path's "
+        f"{describe_bf16(args.device)}"
     )
     peak = matmul_gflops(args.device, bf16_pays(args.device))
     print(f"matmul peak {peak:.0f} GFLOP/s (square, 1024-4096, the package path's dtype)")

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from lamp_rewards.models.base import RewardModel, bf16_pays
+from lamp_rewards import describe_bf16
+from lamp_rewards.models.base import RewardModel
 
 INSTRUCTION = "pick up the mug"
 
@@ -129,9 +130,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="runs of each path; best counts")
     args = parser.parse_args()
     print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU "
-        f"({torch.backends.cpu.get_cpu_capability()}: bf16 autocast "
-        f"{'on' if bf16_pays('cpu') else 'off, not native here'})"
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU capability "
+        f"{torch.backends.cpu.get_cpu_capability()}; {describe_bf16('cpu')}"
     )
     print(f"{'model':22s} {'size':>5s} {'naive f/s':>10s} {'package f/s':>12s} {'ratio':>7s}")
     for key in args.models:

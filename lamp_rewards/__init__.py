@@ -7,7 +7,7 @@ wrapper reuses, and the observation key and spaces of the instruction embedding.
 
 from lamp_rewards.instruction import InstructionWrapper
 from lamp_rewards.models import MODEL_LOADERS, RewardModel, load_reward_model
-from lamp_rewards.models.base import bf16_pays
+from lamp_rewards.models.precision import bf16_pays, describe_bf16
 from lamp_rewards.prompts import DEFAULT_PROMPT_STYLE, PROMPT_STYLES, PromptSampler
 from lamp_rewards.running_stats import RunningMeanStd
 from lamp_rewards.wrappers import (
@@ -45,6 +45,7 @@ __all__ = [
     "bf16_pays",
     "check_frame",
     "check_reward_mode",
+    "describe_bf16",
     "instruction_embedding",
     "load_reward_model",
     "relabel_episode",

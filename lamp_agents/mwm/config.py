@@ -111,7 +111,7 @@ class MWMConfig(SideBySideEvaluation):
     eval_envs: int = 20  # of those, how many run side by side (one batched policy step)
     log_every: int = 1_000
     # bf16 autocast of the forward passes; None: where the device has native bf16 (a GPU, an
-    # AVX-512 / AMX CPU; an AVX2 CPU emulates it, several times slower than fp32)
+    # AVX512-BF16 / AMX CPU; other CPUs emulate it, slower than fp32: lamp_rewards.bf16_pays)
     bf16: bool | None = None
     vectorized_ensemble: bool = True
     # Big batches in chunks on a CPU (``lamp_agents.nets.chunked``; 0 = all at once): frames

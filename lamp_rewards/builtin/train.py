@@ -34,8 +34,8 @@ from torch.nn import functional
 from tqdm import tqdm
 
 from lamp_rewards.builtin.data import PRETRAIN_ID, Episode, load_shards
-from lamp_rewards.models.base import bf16_pays
 from lamp_rewards.models.builtin import DEFAULT_CONFIG, BuiltinNet, MiniLM, save_checkpoint
+from lamp_rewards.models.precision import bf16_pays
 
 SHIFT = 4  # pixels of random translation
 TCN_TEMPERATURE = 0.1

@@ -4,7 +4,8 @@ A reward model turns an episode's frames and an instruction into one reward per 
 wrappers and relabelling code only ever call this interface, so models are swappable:
 
 - :meth:`RewardModel.encode_frames`: uint8 frames ``[N, H, W, 3]`` -> per-frame features
-  ``[N, F]`` (batched, no gradient, bf16 autocast on the CPU, channels-last).
+  ``[N, F]`` (batched, no gradient, channels-last, bf16 autocast where the device has native
+  bf16: :mod:`lamp_rewards.models.precision`).
 - :meth:`RewardModel.encode_text`: instructions -> text embeddings ``[N, D]`` (cached per string).
 - :meth:`RewardModel.instruction_context`: what :meth:`score` needs of an instruction (the text
   embedding; CLIP-ZeST's difference to the inverted instruction).
@@ -19,13 +20,14 @@ context, so each step costs one image encoding (batched across sub-envs) and a s
 from __future__ import annotations
 
 import contextlib
-import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
 
 import numpy as np
 import torch
+
+from lamp_rewards.models.precision import bf16_pays
 
 # ImageNet normalisation (R3M's ResNets, X-CLIP), per RGB channel of pixels in 0-1.
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -37,21 +39,6 @@ def default_device(device: str | torch.device | None = None) -> torch.device:
     if device is not None:
         return torch.device(device)
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-
-
-@functools.cache
-def _native_bf16(device_type: str) -> bool:
-    if device_type == "cuda":
-        return True
-    # oneDNN's own check: AVX-512 (or AMX, or Arm bf16) where bf16 kernels exist
-    return device_type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-
-
-def bf16_pays(device: torch.device | str) -> bool:
-    """Whether bf16 autocast speeds ``device`` up: GPUs, and CPUs with native bf16 kernels
-    (AVX-512, AMX). An AVX2-only CPU emulates them, several times slower than fp32 (see the
-    README), so a ``bf16=None`` ("where it pays") model or agent runs fp32 there."""
-    return _native_bf16(torch.device(device).type)
 
 
 @contextlib.contextmanager

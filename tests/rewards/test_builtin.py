@@ -88,10 +88,10 @@ def test_missing_or_malformed_weights_are_clear_errors(tmp_path) -> None:
 
 def test_bf16_is_used_by_default_only_where_the_cpu_has_it_natively() -> None:
     """An AVX2 CPU emulates bf16 several times slower than fp32: there the default model is
-    the fp32 one; on an AVX-512 / AMX CPU it is the bf16 one."""
+    the fp32 one; on an AVX512-BF16 / AMX CPU it is the bf16 one."""
     frames = np.random.default_rng(0).integers(0, 256, (3, 64, 64, 3), np.uint8)
     default = load_reward_model("builtin", device="cpu")
-    assert default.bf16 == bf16_pays("cpu") and bf16_pays("cuda")
+    assert default.bf16 == bf16_pays("cpu")
     twin = load_reward_model("builtin", device="cpu", bf16=bf16_pays("cpu"))
     other = load_reward_model("builtin", device="cpu", bf16=not bf16_pays("cpu"))
     features = default.encode_frames(frames)
