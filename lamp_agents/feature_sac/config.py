@@ -31,6 +31,12 @@ class FeatureSACConfig(SideBySideEvaluation):
     train_freq: int = 1  # env steps per update round
     gradient_steps: int = 1  # updates per round
     ent_coef: str | float = "auto"
+    # Levers for long-horizon (grasping) tasks; the defaults are plain SAC's.
+    n_steps: int = 1  # n-step returns (lamp_agents.feature_sac.replay)
+    success_fraction: float = 0.0  # share of each batch from the agent's successful episodes
+    critic_layer_norm: bool = False  # LayerNorm after each critic hidden layer (RLPD, DroQ)
+    critic_dropout: float = 0.0  # dropout before it (DroQ); needs critic_layer_norm
+    action_repeat: int = 1  # env steps per agent step; budgets count env steps
     n_envs: int = 1
     max_episode_steps: int = 150  # the envs' own episode length
     eval_episodes: int = 20  # greedy episodes on layouts no training episode used
@@ -48,7 +54,7 @@ class FeatureSACConfig(SideBySideEvaluation):
         """Refuse values SB3 would take and fail on much later (or silently misuse)."""
         positive = ("lang_dim", "buffer_size", "batch_size", "train_freq", "gradient_steps",
                     "n_envs", "max_episode_steps", "eval_episodes", "eval_envs",
-                    "novelty_members")  # fmt: skip
+                    "novelty_members", "n_steps", "action_repeat")  # fmt: skip
         for name in positive:
             if not isinstance(getattr(self, name), int) or getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
@@ -62,6 +68,17 @@ class FeatureSACConfig(SideBySideEvaluation):
         for name in ("gamma", "tau"):
             if not 0.0 < getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.success_fraction <= 1.0:
+            raise ValueError(f"success_fraction must be in [0, 1], got {self.success_fraction}")
+        if not 0.0 <= self.critic_dropout < 1.0:
+            raise ValueError(f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
+        if self.critic_dropout > 0 and not self.critic_layer_norm:
+            raise ValueError("critic_dropout needs critic_layer_norm=True (DroQ's critic)")
+        if self.max_episode_steps % self.action_repeat:
+            raise ValueError(
+                f"action_repeat {self.action_repeat} must divide max_episode_steps "
+                f"{self.max_episode_steps}"
+            )
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
         if self.novelty not in NOVELTIES:
@@ -75,7 +92,15 @@ class FeatureSACConfig(SideBySideEvaluation):
     def sac_kwargs(self) -> dict[str, Any]:
         """The arguments of ``stable_baselines3.SAC`` these fields set, but the network sizes
         (:meth:`policy_kwargs`), which a loaded agent keeps."""
+        from lamp_agents.feature_sac.replay import FeatureReplayBuffer
+
         return {
+            "replay_buffer_class": FeatureReplayBuffer,
+            "replay_buffer_kwargs": {
+                "n_steps": self.n_steps,
+                "gamma": self.gamma,
+                "success_fraction": self.success_fraction,
+            },
             "learning_rate": self.learning_rate,
             "buffer_size": self.buffer_size,
             "batch_size": self.batch_size,
@@ -96,6 +121,8 @@ class FeatureSACConfig(SideBySideEvaluation):
             "features_extractor_class": FeatureLanguageExtractor,
             "features_extractor_kwargs": {"lang_dim": self.lang_dim},
             "optimizer_kwargs": {"fused": True},
+            "critic_layer_norm": self.critic_layer_norm,
+            "critic_dropout": self.critic_dropout,
         }
 
 

@@ -1,5 +1,6 @@
-"""The input layer of feature-SAC's actor and critics: frozen features, proprio and a learned
-low-dimensional projection of the instruction embedding, concatenated.
+"""Feature-SAC's networks: the input layer of its actor and critics (frozen features, proprio
+and a learned low-dimensional projection of the instruction embedding, concatenated), and the
+SAC policy whose critics may carry dropout and LayerNorm after each hidden layer.
 
 The projection is why this exists: a 384- or 768-d sentence embedding fed as-is would be most
 of every first layer's inputs (and its cost) while carrying one choice among a few dozen
@@ -8,9 +9,13 @@ instructions. Each network (actor, each critic stack) learns its own projection.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from gymnasium import spaces
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.sac.policies import MultiInputPolicy
 from torch import nn
 
 from lamp_agents.feature_sac.features import FEATURES_KEY
@@ -39,4 +44,47 @@ class FeatureLanguageExtractor(BaseFeaturesExtractor):
         return torch.cat(parts, dim=1)
 
 
-__all__ = ["FeatureLanguageExtractor"]
+class RegularizedCritic(ContinuousCritic):
+    """SB3's twin Q-networks with ``Linear -> Dropout(p) -> LayerNorm -> ReLU`` hidden layers
+    (DroQ's critic; ``dropout=0`` leaves LayerNorm alone, RLPD's), which keep the critic stable
+    at many updates per env step. The output layer is a plain ``Linear``, as SB3's, so the
+    linear probe and fresh heads of finetuning apply unchanged."""
+
+    def __init__(self, *args: Any, dropout: float = 0.0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        inputs = self.q_networks[0][0].in_features
+        widths = [m.out_features for m in self.q_networks[0] if isinstance(m, nn.Linear)][:-1]
+        extra: list[type[nn.Module]] = [nn.LayerNorm]
+        if dropout > 0:
+            extra.insert(0, lambda _: nn.Dropout(dropout))  # type: ignore[arg-type,misc]
+        self.q_networks = []
+        for idx in range(self.n_critics):
+            q_net = nn.Sequential(*create_mlp(inputs, 1, widths, post_linear_modules=extra))
+            self.add_module(f"qf{idx}", q_net)
+            self.q_networks.append(q_net)
+
+
+class FeatureSACPolicy(MultiInputPolicy):
+    """SB3's SAC ``MultiInputPolicy``; ``critic_layer_norm`` builds :class:`RegularizedCritic`
+    critics (with ``critic_dropout``)."""
+
+    def __init__(
+        self, *args: Any, critic_layer_norm: bool = False, critic_dropout: float = 0.0,
+        **kwargs: Any,
+    ) -> None:  # fmt: skip
+        self.critic_layer_norm, self.critic_dropout = critic_layer_norm, critic_dropout
+        super().__init__(*args, **kwargs)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> Any:
+        if not self.critic_layer_norm:
+            return super().make_critic(features_extractor)
+        kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return RegularizedCritic(**kwargs, dropout=self.critic_dropout).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(critic_layer_norm=self.critic_layer_norm, critic_dropout=self.critic_dropout)
+        return data
+
+
+__all__ = ["FeatureLanguageExtractor", "FeatureSACPolicy", "RegularizedCritic"]

@@ -28,8 +28,10 @@ import lamp_envs
 from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+from lamp_agents.feature_sac.policy import FeatureSACPolicy
 from lamp_agents.files import replacing
 from lamp_agents.locks import hold_logdir
+from lamp_agents.sb3.action_repeat import repeat_wrapper
 from lamp_agents.sb3.evaluation import (
     CURVE_FILE,
     EVAL_SEED_BASE,
@@ -81,6 +83,7 @@ def make_task_venv(
         n_envs=config.n_envs if n_envs is None else n_envs,
         seed=seed,
         env_kwargs={"max_episode_steps": config.max_episode_steps},
+        action_repeat=config.action_repeat,
     )
     return FrozenFeatureVecEnv(venv, models.encoder)
 
@@ -106,6 +109,7 @@ def make_pretrain_venv(
         n_envs=config.n_envs if n_envs is None else n_envs,
         seed=seed,
         env_kwargs={"max_episode_steps": config.max_episode_steps},
+        **repeat_wrapper(config.action_repeat),
     )
     venv = LanguageRewardVecWrapper(
         venv,
@@ -134,7 +138,7 @@ def make_pretrain_venv(
 def new_agent(config: FeatureSACConfig, venv: VecEnv, seed: int, device: str = "cpu") -> SAC:
     """An untrained SAC of the config's sizes on ``venv``."""
     return SAC(
-        "MultiInputPolicy",
+        FeatureSACPolicy,
         venv,
         seed=seed,
         verbose=0,
@@ -154,15 +158,16 @@ def _learn(
     progress: bool,
     callbacks: Sequence[BaseCallback],
 ) -> SAC:
+    repeat = config.action_repeat
     curve = EvaluationCallback(
-        eval_venv, config.eval_episodes, eval_every, logdir / CURVE_FILE, int(progress)
+        eval_venv, config.eval_episodes, eval_every, logdir / CURVE_FILE, int(progress), repeat
     )
     extra, close = list(callbacks), None
     if progress:
-        bar, close = progress_bar(steps)
+        bar, close = progress_bar(steps, repeat)
         extra.append(bar)
-    try:
-        agent.learn(total_timesteps=steps, callback=CallbackList([curve, *extra]))
+    try:  # SB3 counts agent steps: action_repeat env steps each
+        agent.learn(total_timesteps=-(-steps // repeat), callback=CallbackList([curve, *extra]))
     finally:
         eval_venv.close()  # its pybullet clients (20 sub-envs): a worker runs many units
         if close is not None:

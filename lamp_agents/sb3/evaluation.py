@@ -61,20 +61,31 @@ def evaluate(
 
 
 class EvaluationCallback(BaseCallback):
-    """Every ``every`` env steps (and at the end): greedy evaluation, one ``curve.csv`` row."""
+    """Every ``every`` env steps (and at the end): greedy evaluation, one ``curve.csv`` row.
 
-    def __init__(self, venv: VecEnv, episodes: int, every: int, curve: Path, verbose: int) -> None:
+    ``action_repeat`` env steps make one agent step (SB3's ``num_timesteps``); ``step`` and
+    ``every`` count env steps."""
+
+    def __init__(
+        self, venv: VecEnv, episodes: int, every: int, curve: Path, verbose: int,
+        action_repeat: int = 1,
+    ) -> None:  # fmt: skip
         super().__init__(verbose)
         self.venv, self.episodes, self.every, self.curve = venv, episodes, every, curve
+        self.action_repeat = action_repeat
         self.start = time.monotonic()
         self.last_step = -1
 
+    @property
+    def env_steps(self) -> int:
+        return self.num_timesteps * self.action_repeat
+
     def _evaluate(self) -> None:
-        if self.num_timesteps == self.last_step:
+        if self.env_steps == self.last_step:
             return
-        self.last_step = self.num_timesteps
+        self.last_step = self.env_steps
         scores = evaluate(self.model, self.venv, self.episodes)
-        row = {"step": self.num_timesteps, **scores, "seconds": time.monotonic() - self.start}
+        row = {"step": self.env_steps, **scores, "seconds": time.monotonic() - self.start}
         new = not self.curve.exists()
         with self.curve.open("a", newline="") as file:
             writer = csv.DictWriter(file, fieldnames=CURVE_COLUMNS)
@@ -88,7 +99,8 @@ class EvaluationCallback(BaseCallback):
             )
 
     def _on_step(self) -> bool:
-        if self.every > 0 and self.num_timesteps % self.every < self.training_env.num_envs:
+        per_step = self.training_env.num_envs * self.action_repeat
+        if self.every > 0 and self.env_steps % self.every < per_step:
             self._evaluate()
         return True
 
@@ -98,21 +110,23 @@ class EvaluationCallback(BaseCallback):
 
 class StepReporter(BaseCallback):
     """Passes the env steps of every ``step()`` on to ``report`` (a progress bar's ``update``,
-    an experiment's shared counter)."""
+    an experiment's shared counter); ``action_repeat`` env steps make one agent step."""
 
-    def __init__(self, report: Callable[[int], object]) -> None:
+    def __init__(self, report: Callable[[int], object], action_repeat: int = 1) -> None:
         super().__init__()
-        self.report = report
+        self.report, self.action_repeat = report, action_repeat
 
     def _on_step(self) -> bool:
-        self.report(self.training_env.num_envs)
+        self.report(self.training_env.num_envs * self.action_repeat)
         return True
 
 
-def progress_bar(steps: int) -> tuple[StepReporter, Callable[[], None]]:
+def progress_bar(
+    steps: int, action_repeat: int = 1
+) -> tuple[StepReporter, Callable[[], None]]:
     """A tqdm bar over ``steps`` env steps: its callback and the function that closes it."""
     bar = tqdm(total=steps, unit="step", dynamic_ncols=True)
-    return StepReporter(bar.update), bar.close
+    return StepReporter(bar.update, action_repeat), bar.close
 
 
 __all__ = [

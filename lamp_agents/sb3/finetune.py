@@ -20,6 +20,7 @@ from __future__ import annotations
 from os import PathLike
 from typing import Any
 
+import gymnasium as gym
 from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -30,6 +31,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch import nn
 
 import lamp_envs
+from lamp_agents.sb3.action_repeat import ActionRepeat
 from lamp_rewards import LANG_KEY, InstructionWrapper, RewardModel, load_reward_model
 
 
@@ -41,19 +43,25 @@ def make_instructed_venv(
     seed: int = 0,
     env_kwargs: dict[str, Any] | None = None,
     vec_env_cls: type[VecEnv] = DummyVecEnv,
+    action_repeat: int = 1,
 ) -> VecEnv:
     """``env_id`` with its shaped reward (unless ``env_kwargs`` says otherwise), every sub-env
     conditioned on one instruction (default: the task's first) by
-    :class:`lamp_rewards.InstructionWrapper`, embedded by ``model``."""
+    :class:`lamp_rewards.InstructionWrapper`, embedded by ``model``, and acting every
+    ``action_repeat`` env steps (:class:`~lamp_agents.sb3.action_repeat.ActionRepeat`)."""
     instruction = lamp_envs.instructions(env_id)[0] if instruction is None else instruction
+
+    def wrap(env: gym.Env) -> gym.Env:
+        env = ActionRepeat(env, action_repeat) if action_repeat > 1 else env
+        return InstructionWrapper(env, model=model, instruction=instruction)
+
     return make_vec_env(
         env_id,
         n_envs=n_envs,
         seed=seed,
         vec_env_cls=vec_env_cls,
         env_kwargs={"reward_type": "shaped", **(env_kwargs or {})},
-        wrapper_class=InstructionWrapper,
-        wrapper_kwargs={"model": model, "instruction": instruction},
+        wrapper_class=wrap,
     )
 
 

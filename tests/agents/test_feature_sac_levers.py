@@ -1,0 +1,167 @@
+"""Feature-SAC's levers for long-horizon tasks, each with exact expectations: n-step targets on a
+hand-filled buffer, success oversampling, action repeat, LayerNorm/dropout critics and the
+update ratio."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from torch import nn
+
+import lamp_envs  # noqa: F401
+from lamp_agents.feature_sac import train
+from lamp_agents.feature_sac.config import get_config
+from lamp_agents.feature_sac.replay import FeatureReplayBuffer
+from lamp_agents.sb3.action_repeat import ActionRepeat
+from lamp_agents.sb3.finetune import linear_probe_critic
+
+SPACE = spaces.Dict({"features": spaces.Box(-np.inf, np.inf, (1,), np.float32)})
+ACTIONS = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+
+def filled_buffer(episodes, size=32, **kwargs):
+    """A one-env buffer holding ``episodes``: lists of (reward, terminated) whose last step ends
+    the episode (truncated unless terminated); observation t of the whole stream is ``t``."""
+    buffer = FeatureReplayBuffer(size, SPACE, ACTIONS, "cpu", **kwargs)
+    t = 0
+    for steps, success in episodes:
+        for i, (reward, terminated) in enumerate(steps):
+            last = i == len(steps) - 1
+            info = {"TimeLimit.truncated": last and not terminated, "is_success": success}
+            buffer.add(
+                {"features": np.array([[t]], np.float32)},
+                {"features": np.array([[t + 1]], np.float32)},
+                np.zeros((1, 1), np.float32), np.array([reward], np.float32),
+                np.array([last]), [info],
+            )  # fmt: skip
+            t += 1
+    return buffer
+
+
+def batch(buffer, rows):
+    rows = np.asarray(rows)
+    return buffer._samples(rows, np.zeros(len(rows), int), None)
+
+
+def test_n_step_targets_are_the_discounted_sums_by_hand():
+    gamma = 0.5
+    # episode A: rewards 1, 2, 4, 8 then truncated; episode B: 16, 32 then terminated
+    first = [(1, False), (2, False), (4, False), (8, False)]
+    buffer = filled_buffer(
+        [(first, False), ([(16, False), (32, True)], False)], n_steps=3, gamma=gamma
+    )
+    samples = batch(buffer, [0, 1, 2, 3, 4, 5])
+    returns = samples.rewards.flatten().tolist()
+    assert returns == [1 + 0.5 * 2 + 0.25 * 4, 2 + 0.5 * 4 + 0.25 * 8, 4 + 0.5 * 8, 8, 16 + 16, 32]
+    assert samples.discounts.flatten().tolist() == [0.125, 0.125, 0.25, 0.5, 0.25, 0.5]
+    # the bootstrap state is the one after the last summed step; a termination stops it
+    assert samples.next_observations["features"].flatten().tolist() == [3, 4, 4, 4, 6, 6]
+    assert samples.dones.flatten().tolist() == [0, 0, 0, 0, 1, 1]
+
+
+def test_n_step_sums_stop_at_the_newest_transition():
+    buffer = filled_buffer([([(1, False), (2, False), (4, False)], False)], n_steps=3, gamma=1.0)
+    buffer.pos -= 1  # as if the third step were not written yet: row 1 is the newest
+    samples = batch(buffer, [0, 1])
+    assert samples.rewards.flatten().tolist() == [3, 2]
+    assert samples.dones.flatten().tolist() == [0, 0]  # bootstrapped, not terminal
+
+
+def test_one_step_samples_are_sb3s():
+    buffer = filled_buffer([([(1, False), (2, False), (5, True)], False)], gamma=0.9)
+    samples = batch(buffer, [0, 1, 2])
+    assert samples.rewards.flatten().tolist() == [1, 2, 5]
+    assert np.allclose(samples.discounts.flatten(), 0.9)
+    assert samples.dones.flatten().tolist() == [0, 0, 1]
+
+
+def test_a_successful_episodes_transitions_fill_their_share_of_each_batch():
+    steps = [(0, False)] * 4
+    buffer = filled_buffer([(steps, False), (steps, True), (steps, False)], success_fraction=0.5)
+    assert np.flatnonzero(buffer.successful[:, 0]).tolist() == [4, 5, 6, 7]
+    np.random.seed(0)  # noqa: NPY002 (the generator SB3's buffers draw from)
+    rows = batch_rows(buffer, 8)
+    assert all(4 <= r <= 7 for r in rows[:4])
+
+
+def batch_rows(buffer, size):
+    return buffer.sample(size).observations["features"].flatten().int().tolist()
+
+
+def test_without_a_success_batches_are_uniform_and_overwritten_rows_lose_their_mark():
+    steps = [(0, False)] * 4
+    buffer = filled_buffer([(steps, False)], success_fraction=1.0)
+    np.random.seed(1)  # noqa: NPY002
+    assert len(set(batch_rows(buffer, 64))) == 4  # all four rows, none favoured away
+    buffer = filled_buffer([(steps, True), (steps, False), (steps, False)], size=8)
+    assert not buffer.successful.any()  # rows 0-3 of the success were written over
+
+
+class Counter(gym.Env):
+    """Observation = steps taken, reward = 10^step, truncated after 5 steps."""
+
+    observation_space = spaces.Box(0, 10, (1,), np.float32)
+    action_space = ACTIONS
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return np.array([0.0], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = np.array([self.t], np.float32)
+        return obs, 10.0 ** (self.t - 1), False, self.t == 5, {"t": self.t}
+
+
+def test_action_repeat_sums_rewards_and_stops_where_the_episode_ends():
+    env = ActionRepeat(Counter(), 2)
+    env.reset()
+    results = [env.step(np.zeros(1)) for _ in range(3)]
+    assert [r[1] for r in results] == [1 + 10, 100 + 1000, 10_000]
+    assert [float(r[0][0]) for r in results] == [2, 4, 5]
+    assert [r[3] for r in results] == [False, False, True]
+    assert [r[4]["env_steps"] for r in results] == [2, 2, 1]
+    with pytest.raises(ValueError, match="repeat"):
+        ActionRepeat(Counter(), 0)
+
+
+def test_a_run_with_action_repeat_counts_env_steps(tmp_path):
+    config = get_config("tiny", max_episode_steps=20, action_repeat=2, learning_starts=20)
+    agent = train.train_from_scratch(
+        "LampReachTarget-v0", config, 80, tmp_path / "run", eval_every=40, progress=False
+    )
+    assert agent.num_timesteps == 40  # agent steps, two env steps each
+    lines = (tmp_path / "run" / "curve.csv").read_text().splitlines()
+    assert [line.split(",")[0] for line in lines[1:]] == ["40", "80"]
+    first = agent.replay_buffer.observations["state"][:10, 0]
+    assert len(np.unique(first, axis=0)) == 10  # one stored transition per agent step
+    assert agent.env.envs[0].get_wrapper_attr("repeat") == 2
+
+
+def test_layer_norm_critics_keep_a_linear_head_that_the_probe_leaves_trainable(tmp_path):
+    config = get_config("tiny", critic_layer_norm=True, critic_dropout=0.1, learning_starts=10)
+    venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
+    agent = train.new_agent(config, venv, seed=0)
+    for q_net in agent.policy.critic.q_networks:
+        kinds = [type(m) for m in q_net]
+        assert kinds == [nn.Linear, nn.Dropout, nn.LayerNorm, nn.ReLU] * 2 + [nn.Linear]
+    assert type(agent.policy.critic_target) is type(agent.policy.critic)
+    linear_probe_critic(agent)
+    trainable = [n for n, p in agent.policy.critic.named_parameters() if p.requires_grad]
+    assert trainable == ["qf0.8.weight", "qf0.8.bias", "qf1.8.weight", "qf1.8.bias"]
+    with pytest.raises(ValueError, match="critic_layer_norm"):
+        get_config("tiny", critic_dropout=0.1)
+
+
+def test_gradient_steps_set_the_update_ratio(tmp_path):
+    config = get_config("tiny", max_episode_steps=20, gradient_steps=3, learning_starts=20)
+    agent = train.train_from_scratch(
+        "LampReachTarget-v0", config, 50, tmp_path / "run", eval_every=0, progress=False
+    )
+    assert agent._n_updates == 3 * (50 - 20)
+
+
+def test_lever_fields_are_checked():
+    for bad in ({"n_steps": 0}, {"success_fraction": 1.5}, {"action_repeat": 4}):
+        with pytest.raises(ValueError):
+            get_config("default", **bad)  # 150-step episodes: a repeat of 4 does not divide
