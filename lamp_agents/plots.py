@@ -4,7 +4,7 @@ runs' learning curves.
 An experiment's logdir gets:
 
 finetune_curves.png    success rate and return against finetuning steps, per task and arm
-                       (mean ± std over seeds; the paper's Figure 5)
+                       (mean over seeds, band: its bootstrap 95% interval; the paper's Figure 5)
 pretrain_curves.png    the pretraining evaluations' reach-and-grasp return per arm
                        (the paper's appendix figure)
 sample_efficiency.png  IQM success rate over all runs of an arm against steps, 95% CIs
@@ -17,6 +17,7 @@ Run logdirs (``lamp train|pretrain|finetune``, any agent) get one figure for all
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -48,16 +49,36 @@ def _pyplot() -> Any:
     return plt
 
 
+BAND = "bootstrap 95% CI of the mean over seeds"
+
+
+def bootstrap_band(
+    values: Sequence[float], reps: int = BOOTSTRAP_REPS, seed: int = 0
+) -> tuple[float, float, float]:
+    """(mean, low, high): the mean of ``values`` and the 2.5th and 97.5th percentiles of the
+    means of ``reps`` resamples (with replacement) of them."""
+    values = np.asarray(values, dtype=float)
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), size=(reps, len(values)))].mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(values.mean()), float(low), float(high)
+
+
 def _by_step(curves: Curves, arm: str, task: str, metric: int) -> tuple[np.ndarray, ...]:
-    """(steps, mean, std) over the seeds of (arm, task) at each logged step."""
+    """(steps, mean, low, high) over the seeds of (arm, task) at each logged step, the band
+    :func:`bootstrap_band`'s."""
     by_step: dict[int, list[float]] = defaultdict(list)
     for (a, t, _), points in curves.items():
         if (a, t) == (arm, task):
             for point in points:
                 by_step[point[0]].append(point[metric])
     steps = np.array(sorted(by_step))
-    values = [np.array(by_step[s]) for s in steps]
-    return steps, np.array([v.mean() for v in values]), np.array([v.std() for v in values])
+    bands = np.array([bootstrap_band(by_step[s]) for s in steps]).reshape(-1, 3)
+    return steps, bands[:, 0], bands[:, 1], bands[:, 2]
+
+
+def _budget(curves: Curves) -> int:
+    return max(point[0] for points in curves.values() for point in points)
 
 
 def plot_finetune_curves(logdir: Path, curves: Curves, columns: int = 4) -> Path:
@@ -79,19 +100,20 @@ def plot_finetune_curves(logdir: Path, curves: Curves, columns: int = 4) -> Path
             for arm in arms:
                 n = sum(1 for a, t, _ in curves if (a, t) == (arm, task))
                 if n:
-                    steps, mean, std = _by_step(curves, arm, task, metric=metric + 1)
+                    steps, mean, low, high = _by_step(curves, arm, task, metric=metric + 1)
+                    if metric == 0:  # success rates: the band stays inside [0, 1]
+                        low, high = np.clip(low, 0.0, 1.0), np.clip(high, 0.0, 1.0)
                     (line,) = ax.plot(steps, mean, marker=".", label=f"{arm} (n={n})")
-                    ax.fill_between(
-                        steps, mean - std, mean + std, alpha=0.2, color=line.get_color()
-                    )
+                    ax.fill_between(steps, low, high, alpha=0.2, color=line.get_color())
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
             if metric == 0:
-                ax.set_title(task)
+                ax.set_title(f"{task}, {_budget(curves):,} finetuning steps", fontsize=10)
                 ax.set_ylim(-0.05, 1.05)
             else:
                 ax.set_xlabel("finetuning env steps")
-    axes[0][0].legend(loc="best", fontsize="small")
+    axes[0][0].legend(loc="best", fontsize="small", title=f"mean; band: {BAND}",
+                      title_fontsize="x-small")  # fmt: skip
     fig.tight_layout()
     path = logdir / "finetune_curves.png"
     fig.savefig(path, dpi=100)
@@ -106,13 +128,15 @@ def plot_pretrain_curves(logdir: Path) -> Path | None:
         return None
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
+    budget = 0
     for curve in folders:
         rows = read_rows(curve)
         steps = [int(r["step"]) for r in rows]
+        budget = max([budget, *steps])
         ax.plot(steps, [float(r["eval_return"]) for r in rows], marker=".", label=curve.parent.name)
     ax.set_xlabel("pretraining env steps")
     ax.set_ylabel("evaluation return (reach + 3 x grasp)")
-    ax.set_title("LampPretrain-v0, greedy episodes on unseen scenes")
+    ax.set_title(f"LampPretrain-v0, {budget:,} steps: greedy episodes, unseen scenes", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()
@@ -151,7 +175,10 @@ def plot_statistics(logdir: Path, curves: Curves, reps: int = BOOTSTRAP_REPS) ->
         xlabel="finetuning env steps", ylabel="IQM success rate", labelsize="medium",
         ticklabelsize="small",
     )  # fmt: skip
-    ax.legend(fontsize="small")
+    title = f"{', '.join(tasks)}, {_budget(curves):,} finetuning steps"
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize="small", title="IQM; band: stratified bootstrap 95% CI",
+              title_fontsize="x-small")  # fmt: skip
     fig.tight_layout()
     paths = [logdir / "sample_efficiency.png"]
     fig.savefig(paths[0], dpi=100)
@@ -164,7 +191,9 @@ def plot_statistics(logdir: Path, curves: Curves, reps: int = BOOTSTRAP_REPS) ->
         profiles, taus, performance_profile_cis=profile_cis, ax=ax,
         xlabel=r"success AUC $\tau$", ylabel=r"fraction of runs with score $> \tau$",
     )  # fmt: skip
-    ax.legend(list(profiles), fontsize="small")
+    ax.set_title(title, fontsize=9)
+    ax.legend(list(profiles), fontsize="small", title="band: stratified bootstrap 95% CI",
+              title_fontsize="x-small")  # fmt: skip
     fig.tight_layout()
     paths.append(logdir / "performance_profile.png")
     fig.savefig(paths[1], dpi=100)
@@ -197,16 +226,22 @@ def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Pa
 
 def read_run_curves(logdir: str | Path) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """(training episodes, greedy evaluations) of one run, column-wise: an SB3 run's
-    ``curve.csv`` (evaluations only) or an MWM run's ``metrics.csv`` (both)."""
-    logdir = Path(logdir)
-    if (logdir / "metrics.csv").is_file():
-        rows = read_rows(logdir / "metrics.csv")
+    ``curve.csv`` (evaluations only) or an MWM run's ``metrics.csv`` (both, told apart by its
+    ``kind`` column); ``logdir`` may also name such a CSV file itself."""
+    path = Path(logdir)
+    if path.is_dir():
+        names = [path / name for name in ("metrics.csv", "curve.csv") if (path / name).is_file()]
+        if not names:
+            raise FileNotFoundError(f"{path} holds no run's curves (no curve.csv or metrics.csv)")
+        path = names[0]
+    elif not path.is_file():
+        raise FileNotFoundError(f"{path} holds no run's curves (no curve.csv or metrics.csv)")
+    rows = read_rows(path)
+    if rows and "kind" in rows[0]:
         return _columns(r for r in rows if r["kind"] == "episode"), _columns(
             r for r in rows if r["kind"] == "eval"
         )
-    if (logdir / "curve.csv").is_file():
-        return {}, _columns(read_rows(logdir / "curve.csv"))
-    raise FileNotFoundError(f"{logdir} holds no run's curves (no curve.csv or metrics.csv)")
+    return {}, _columns(rows)
 
 
 def _columns(rows: Iterable[dict[str, str]]) -> dict[str, np.ndarray]:
@@ -227,12 +262,18 @@ def plot_runs(
 ) -> Path:
     """One line per run (labelled ``parent/name``): its training episodes' return (a moving
     average over ``window`` episodes, the raw points faint behind it; MWM runs log them), and
-    its greedy evaluations' success rate and return. Returns the PNG's path."""
+    its greedy evaluations' success rate and return. ``title`` defaults to the runs' env ids
+    (from their ``config.json``) and step budget. Returns the PNG's path."""
     plt = _pyplot()
     runs = {f"{Path(d).resolve().parent.name}/{Path(d).name}": d for d in logdirs}
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    envs, budget = set(), 0
     for label, logdir in runs.items():
+        config = Path(logdir) / "config.json"
+        if config.is_file():
+            envs.add(json.loads(config.read_text()).get("env_id", ""))
         episodes, evals = read_run_curves(logdir)
+        budget = max([budget, *(int(x) for c in (episodes, evals) for x in c.get("step", []))])
         if "return" in episodes:
             smooth = moving_average(episodes["return"], window)
             (line,) = axes[0].plot(episodes["step"], smooth, label=label)
@@ -250,8 +291,8 @@ def plot_runs(
     labelled = [ax for ax in axes if ax.get_legend_handles_labels()[0]]
     if labelled:  # one legend, on the first panel with lines (a run may have no evaluations)
         labelled[0].legend(fontsize=8)
-    if title:
-        fig.suptitle(title, fontsize=11)
+    envs.discard("")
+    fig.suptitle(title or f"{', '.join(sorted(envs)) or 'runs'}, {budget:,} env steps", fontsize=11)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -261,6 +302,7 @@ def plot_runs(
 
 
 __all__ = [
+    "bootstrap_band",
     "is_experiment_logdir",
     "moving_average",
     "plot_finetune_curves",
