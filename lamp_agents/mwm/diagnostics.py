@@ -79,8 +79,9 @@ class Diagnosis:
     probe_r2: dict[str, float]  # held-out R^2 of the reward from each representation (check 5)
     curves: dict[str, Any]
 
-    def table(self) -> str:
-        rows = [
+    def rows(self) -> list[tuple[str, str]]:
+        """(check, result) pairs, the lines of :meth:`table`."""
+        return [
             ("expert episodes (held-out layouts), success", f"{self.expert_episodes}, "
              f"{self.expert_success:.2f}"),
             ("reward head: RMSE / std of reward, correlation",
@@ -98,6 +99,9 @@ class Diagnosis:
             ("reward from (held-out R^2): " + ", ".join(self.probe_r2),
              ", ".join(f"{r2:.2f}" for r2 in self.probe_r2.values())),
         ]  # fmt: skip
+
+    def table(self) -> str:
+        rows = self.rows()
         width = max(len(name) for name, _ in rows)
         return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
 

@@ -16,6 +16,7 @@ import pytest
 from lamp_agents.cli import build_parser, main
 from lamp_agents.experiment import ARMS, TASK_IDS, get_preset, make_grid
 from lamp_agents.experiment.grid import start_order
+from lamp_agents.experiment.report import render
 from tests.agents.grid_helpers import (
     ARGS,
     FEW_REPS,
@@ -90,6 +91,28 @@ def test_tiny_grid_writes_curves_summary_figures_and_models(logdir, killed):
     assert (logdir / "pretrain" / "lamp_seed0" / "model.zip").exists()
     for arm, task, seed in RUNS:
         assert (logdir / "runs" / f"{arm}_{task}_seed{seed}" / "model.zip").exists()
+
+
+@on_the_grid
+def test_report_renders_the_grids_numbers_from_its_files(logdir):
+    """A results page's tables: every number is the one in summary.json and results.csv."""
+    page = render(logdir)
+    summary = json.loads((logdir / "summary.json").read_text())
+    for arm, stats in summary["arms"].items():
+        (low, high), iqm = stats["ci95"], stats["iqm_success_auc"]
+        assert f"| {arm} | {stats['runs']} | {iqm:.2f} [{low:.2f}, {high:.2f}] |" in page
+    p = summary["probability_of_improvement"]["lamp>scratch"]
+    assert f"| lamp>scratch | {p['p']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}] |" in page
+    for row in rows(logdir / "results.csv"):
+        assert f"{float(row['success_rate']):.2f} ({float(row['return']):.1f})" in page
+    # The grid's run logdirs (config.json + curve.csv each), as a folder of runs.
+    runs = render(logdir / "runs", "runs")
+    for name in ("scratch_LampReachTarget-v0_seed0", "lamp_LampReachTarget-v0_seed0"):
+        curve = rows(logdir / "runs" / name / "curve.csv")
+        cells = [f"{float(r['success_rate']):.2f} ({float(r['return']):.1f})" for r in curve]
+        assert f"| {name} | " in runs and all(cell in runs for cell in cells)
+    header = [cell.strip() for cell in runs.splitlines()[2].split("|")]
+    assert "kind" in header  # a setting the two runs differ in: scratch and finetune
 
 
 @on_the_grid
