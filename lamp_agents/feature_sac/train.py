@@ -42,6 +42,7 @@ from lamp_agents.sb3.evaluation import (
 from lamp_agents.sb3.finetune import linear_probe_critic, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
+from lamp_agents.sb3.safe_load import load_into
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 MODEL_FILE = "model.zip"
@@ -342,7 +343,7 @@ def finetune(
     models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
     if instruction is None and tune_instruction > 1:
         probe = make_task_venv(env_id, config, models, seed)
-        agent = SAC.load(pretrained / MODEL_FILE, env=probe, device=device)
+        agent = load_into(new_agent(config, probe, seed, device), pretrained / MODEL_FILE)
         instruction, _ = choose_instruction(agent, env_id, config, models, tune_instruction, seed)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
     with _run_dir(
@@ -350,7 +351,7 @@ def finetune(
         instruction=instruction, pretrained=str(pretrained), **models.settings,
     ) as logdir:  # fmt: skip
         venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
-        agent = SAC.load(pretrained / MODEL_FILE, env=venv, device=device, **config.sac_kwargs())
+        agent = load_into(new_agent(config, venv, seed, device), pretrained / MODEL_FILE)
         start_finetuning(agent, config.critic_probe)
         agent.set_random_seed(seed)
         eval_venv = make_task_venv(

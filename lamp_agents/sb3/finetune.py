@@ -21,17 +21,16 @@ from os import PathLike
 from typing import Any
 
 import gymnasium as gym
-from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch import nn
 
 import lamp_envs
 from lamp_agents.sb3.action_repeat import ActionRepeat
+from lamp_agents.sb3.safe_load import BoxShape, load_ppo, read_model, space_shapes
 from lamp_rewards import LANG_KEY, InstructionWrapper, RewardModel, load_reward_model
 
 
@@ -68,37 +67,34 @@ def make_instructed_venv(
 # --- loading and checking a checkpoint --------------------------------------------------------
 
 
-def checkpoint_spaces(path: str | PathLike) -> tuple[spaces.Space, spaces.Space]:
-    """The (observation, action) spaces a saved SB3 model was trained with."""
-    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    return data["observation_space"], data["action_space"]
+def checkpoint_spaces(path: str | PathLike) -> tuple[dict[str, BoxShape], dict[str, BoxShape]]:
+    """The shapes and dtypes of the (observation, action) spaces a saved SB3 model was trained
+    with, by key (``""`` for a plain Box), read without unpickling anything."""
+    saved = read_model(path)
+    return saved.space_shapes("observation_space"), saved.space_shapes("action_space")
 
 
-def _describe(space: spaces.Space) -> dict[str, str]:
-    if isinstance(space, spaces.Dict):
-        return {key: f"{s.shape} {s.dtype}" for key, s in space.spaces.items()}
-    return {"": f"{space.shape} {space.dtype}"}
+def _describe(shapes: dict[str, BoxShape]) -> dict[str, str]:
+    return {key: f"{box.shape} {box.dtype}" for key, box in shapes.items()}
 
 
 def check_spaces(path: str | PathLike, venv: VecEnv) -> None:
-    """Raise a ValueError naming every difference if ``venv`` does not fit the checkpoint."""
-    expected_obs, expected_action = checkpoint_spaces(path)
+    """Raise a ValueError naming every difference of shape or dtype if ``venv`` does not fit
+    the checkpoint."""
+    expected_obs, expected_action = map(_describe, checkpoint_spaces(path))
     # SB3 transposes image keys to CHW when it wraps an env; compare what the policy would see.
     wrapped = BaseAlgorithm._wrap_env(venv, verbose=0, monitor_wrapper=False)
-    problems = []
-    if wrapped.observation_space != expected_obs:
-        want, got = _describe(expected_obs), _describe(wrapped.observation_space)
-        for key in sorted(set(want) | set(got)):
-            if want.get(key) != got.get(key):
-                problems.append(f"{key!r}: checkpoint {want.get(key)}, env {got.get(key)}")
-        if not problems:
-            problems.append(f"bounds: checkpoint {expected_obs}, env {wrapped.observation_space}")
-    if wrapped.action_space != expected_action:
-        problems.append(f"action space: checkpoint {expected_action}, env {wrapped.action_space}")
+    got_obs = _describe(space_shapes(wrapped.observation_space))
+    got_action = _describe(space_shapes(wrapped.action_space))
+    problems = [
+        f"{key!r}: checkpoint {expected_obs.get(key)}, env {got_obs.get(key)}"
+        for key in sorted(set(expected_obs) | set(got_obs))
+        if expected_obs.get(key) != got_obs.get(key)
+    ]
+    if got_action != expected_action:
+        problems.append(f"action space: checkpoint {expected_action}, env {got_action}")
     if problems:
-        lang_missing = LANG_KEY in _describe(expected_obs) and LANG_KEY not in _describe(
-            wrapped.observation_space
-        )
+        lang_missing = LANG_KEY in expected_obs and LANG_KEY not in got_obs
         hint = " (a language-conditioned checkpoint needs an instruction: make_instructed_venv)"
         hint = hint if lang_missing else ""
         raise ValueError(
@@ -136,11 +132,12 @@ def load_for_finetuning(
     device: str = "cpu",
     **ppo_kwargs: Any,
 ) -> PPO:
-    """The checkpoint as a PPO on ``venv`` (checked first), optionally critic-probed.
+    """The checkpoint as a PPO on ``venv`` (checked first), optionally critic-probed; read
+    with no code run from the file (:func:`~lamp_agents.sb3.safe_load.load_ppo`).
 
     ``ppo_kwargs`` override saved hyperparameters (e.g. ``n_steps``, ``batch_size``)."""
     check_spaces(pretrained_path, venv)
-    model = PPO.load(pretrained_path, env=venv, device=device, **ppo_kwargs)
+    model = load_ppo(pretrained_path, venv, device=device, **ppo_kwargs)
     if probe_critic:
         linear_probe_critic(model)
     return model
@@ -169,10 +166,10 @@ def finetune(
     """
     expected_obs, _ = checkpoint_spaces(pretrained_path)
     env_kwargs = {"reward_type": "shaped", **(env_kwargs or {})}
-    if isinstance(expected_obs, spaces.Dict) and "image_front" in expected_obs.spaces:
+    if "image_front" in expected_obs:
         env_kwargs.setdefault("image_size", max(expected_obs["image_front"].shape))
     venv: VecEnv
-    if isinstance(expected_obs, spaces.Dict) and LANG_KEY in expected_obs.spaces:
+    if LANG_KEY in expected_obs:
         model = load_reward_model() if model is None else model
         venv = make_instructed_venv(
             env_id, model, instruction, n_envs, seed, env_kwargs, vec_env_cls=vec_env_cls
