@@ -1,13 +1,16 @@
-"""The README's links and figures point at files the repository holds (a figure named in the
-README but never committed shows as a broken image on the project page)."""
+"""The README and the documentation pages: every file they link exists (a figure named but never
+committed shows as a broken image)."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 LINK = re.compile(r"\]\(([^)\s]+)\)")  # [text](target) and ![alt](target)
+PAGES = sorted((ROOT / "docs").rglob("*.md"))
 
 
 def local_targets(markdown: str) -> list[str]:
@@ -26,3 +29,16 @@ def test_every_file_the_readme_links_exists():
     assert any(t.endswith(".png") for t in targets)  # the README shows figures
     missing = [t for t in targets if not (ROOT / t).exists()]
     assert not missing, f"README.md links files that are not in the repository: {missing}"
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
+def test_every_file_a_docs_page_links_exists(page):
+    missing = [t for t in local_targets(page.read_text()) if not (page.parent / t).exists()]
+    assert not missing, f"{page.relative_to(ROOT)} links files that do not exist: {missing}"
+
+
+def test_the_docs_have_pages_for_every_part():
+    names = {str(p.relative_to(ROOT / "docs")) for p in PAGES}
+    assert {"index.md", "envs.md", "rewards.md", "experiment.md", "cli.md", "development.md",
+            "agents/feature-sac.md", "agents/mwm.md", "agents/sb3.md",
+            "results/index.md"} <= names  # fmt: skip

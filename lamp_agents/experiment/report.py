@@ -3,20 +3,22 @@ the number in the data: ``python -m lamp_agents.experiment.report PATH [--only K
 
 What PATH may be, and what it gives:
 
-- an experiment logdir (``summary.json``, ``results.csv``, ``runs_done.csv``; kind
-  ``experiment``): the arms' IQM success AUC with its interval, final success per task, the
-  probabilities of improvement, then every run's evaluations;
+- an experiment logdir (``summary.json``, ``results.csv``, ``runs_done.csv``): the arms' IQM
+  success AUC with its interval, final success per task and the probabilities of improvement
+  (kind ``summary``), then every run's evaluations (kind ``runs``);
 - a folder of run logdirs (each with a ``curve.csv`` or ``metrics.csv``, and a ``config.json``
   where the agent writes one) or of such CSV files (kind ``runs``): a row per run with the
   settings that differ between runs, its evaluations and its training episodes, then, per group
   of runs that differ only in seed, their final success with a bootstrap 95% interval;
+- an experiment's ``summary.json``: its tables alone;
 - a ``diagnosis.json`` of ``lamp diagnose``, or a folder holding several (kind ``diagnoses``):
   the checks, a column per run;
 - a CSV file: its table (a long table of (label, step, value) rows gets a column per label);
 - any other file: its text, as a code block.
 
 The documentation site renders them where a page holds a line ``<!-- lamp-report PATH [KIND]
--->`` (PATH relative to the page): mkdocs loads this module as a hook (:func:`on_page_markdown`).
+-->`` (PATH relative to the page; indented, the tables are too, e.g. inside a collapsed block):
+the site's hooks (``docs/hooks.py``) call :func:`on_page_markdown`.
 """
 
 from __future__ import annotations
@@ -34,9 +36,9 @@ import numpy as np
 from lamp_agents.experiment.stats import SUMMARY_FILE, arm_order, load_curves, summary_table
 from lamp_agents.experiment.storage import DONE_FILE, read_rows, row_key
 
-KINDS = ("experiment", "runs", "diagnoses")
+KINDS = ("summary", "runs", "diagnoses")
 RUN_FILES = ("metrics.csv", "curve.csv")
-DIRECTIVE = re.compile(r"^<!-- lamp-report (\S+)(?: (\w+))? -->$", re.MULTILINE)
+DIRECTIVE = re.compile(r"( *)<!-- lamp-report (\S+)(?: (\w+))? -->")
 
 
 def fmt(value: Any) -> str:
@@ -61,21 +63,26 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 # --- an experiment logdir -------------------------------------------------------------------
 
 
-def experiment_tables(logdir: Path) -> str:
-    """``summary.json``'s tables, then each run's evaluations: success (greedy return)."""
-    summary = json.loads((logdir / SUMMARY_FILE).read_text())
-    curves = load_curves(logdir)
-    minutes = {row_key(r): float(r["seconds"]) / 60 for r in read_rows(logdir / DONE_FILE)}
-    steps = sorted({point[0] for points in curves.values() for point in points})
-    order = {arm: i for i, arm in enumerate(arm_order({a for a, _, _ in curves}))}
-    rows = []
-    for key in sorted(curves, key=lambda k: (order[k[0]], k[1], k[2])):
-        at = {point[0]: point for point in curves[key]}
-        cells = [f"{at[s][1]:.2f} ({at[s][2]:.1f})" if s in at else "–" for s in steps]
-        rows.append([*key, *cells, f"{minutes[key]:.1f}" if key in minutes else "–"])
-    header = ["arm", "task", "seed", *(f"{s:,}" for s in steps), "minutes"]
-    runs = "Every run: greedy success rate (return) at each evaluation step\n\n"
-    return summary_table(summary) + "\n" + runs + markdown_table(header, rows)
+def experiment_tables(logdir: Path, only: str | None = None) -> str:
+    """``summary.json``'s tables (kind ``summary``), then each run's evaluations, success
+    (greedy return) at each step (kind ``runs``)."""
+    parts = []
+    if only in (None, "summary"):
+        parts.append(summary_table(json.loads((logdir / SUMMARY_FILE).read_text())))
+    if only in (None, "runs"):
+        curves = load_curves(logdir)
+        minutes = {row_key(r): float(r["seconds"]) / 60 for r in read_rows(logdir / DONE_FILE)}
+        steps = sorted({point[0] for points in curves.values() for point in points})
+        order = {arm: i for i, arm in enumerate(arm_order({a for a, _, _ in curves}))}
+        rows = []
+        for key in sorted(curves, key=lambda k: (order[k[0]], k[1], k[2])):
+            at = {point[0]: point for point in curves[key]}
+            cells = [f"{at[s][1]:.2f} ({at[s][2]:.1f})" if s in at else "–" for s in steps]
+            rows.append([*key, *cells, f"{minutes[key]:.1f}" if key in minutes else "–"])
+        header = ["arm", "task", "seed", *(f"{s:,}" for s in steps), "minutes"]
+        runs = "Every run: greedy success rate (return) at each evaluation step\n\n"
+        parts.append(runs + markdown_table(header, rows))
+    return "\n".join(parts)
 
 
 # --- a folder of runs -------------------------------------------------------------------------
@@ -227,11 +234,13 @@ def render(path: str | Path, only: str | None = None) -> str:
     if path.is_file():
         if path.name == "diagnosis.json":
             return diagnoses_table(path)
+        if path.name == SUMMARY_FILE:
+            return summary_table(json.loads(path.read_text()))
         if path.suffix == ".csv":
             return csv_table(path)
         return f"```text\n{path.read_text().rstrip()}\n```\n"
-    if (path / SUMMARY_FILE).is_file() and only in (None, "experiment"):
-        return experiment_tables(path)
+    if (path / SUMMARY_FILE).is_file():
+        return experiment_tables(path, only)
     parts = []
     if only in (None, "runs") and run_sources(path):
         parts.append(runs_tables(path))
@@ -243,9 +252,20 @@ def render(path: str | Path, only: str | None = None) -> str:
 
 
 def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
-    """mkdocs hook: each ``<!-- lamp-report PATH [KIND] -->`` line replaced by its tables."""
+    """mkdocs hook: each ``<!-- lamp-report PATH [KIND] -->`` line outside code fences replaced
+    by its tables."""
     base = Path(page.file.abs_src_path).parent
-    return DIRECTIVE.sub(lambda m: render(base / m.group(1), m.group(2)), markdown)
+    lines, fenced = [], False
+    for line in markdown.split("\n"):
+        if line.lstrip().startswith(("```", "~~~")):
+            fenced = not fenced
+        match = None if fenced else DIRECTIVE.fullmatch(line)
+        if match:
+            tables = render(base / match[2], match[3]).rstrip("\n").split("\n")
+            lines += [match[1] + row if row else row for row in tables]
+        else:
+            lines.append(line)
+    return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -105,6 +105,7 @@ def test_report_renders_the_grids_numbers_from_its_files(logdir):
     assert f"| lamp>scratch | {p['p']:.2f} [{p['ci95'][0]:.2f}, {p['ci95'][1]:.2f}] |" in page
     for row in rows(logdir / "results.csv"):
         assert f"{float(row['success_rate']):.2f} ({float(row['return']):.1f})" in page
+    assert render(logdir, "summary") + "\n" + render(logdir, "runs") == page
     # The grid's run logdirs (config.json + curve.csv each), as a folder of runs.
     runs = render(logdir / "runs", "runs")
     for name in ("scratch_LampReachTarget-v0_seed0", "lamp_LampReachTarget-v0_seed0"):

@@ -62,6 +62,14 @@ def test_the_hook_replaces_directives_relative_to_the_page(tmp_path):
     out = on_page_markdown(source, SimpleNamespace(file=SimpleNamespace(abs_src_path=page)))
     assert out.startswith("# Study\n\nGreedy success rate") and out.endswith("\nAfter.\n")
     assert "| 0.001 | 2 | 0.25 [0.00, 0.50] | 0.00–0.50 |" in out
+    # Indented (inside a collapsed block), the tables are indented alike; fenced, left alone.
+    block = '??? info "Runs"\n\n    <!-- lamp-report study -->\n'
+    out = on_page_markdown(block, SimpleNamespace(file=SimpleNamespace(abs_src_path=page)))
+    assert "\n    | 0.001 | 2 | 0.25 [0.00, 0.50] | 0.00–0.50 |\n" in out
+    fenced = "```text\n<!-- lamp-report nowhere -->\n```\n"
+    assert (
+        on_page_markdown(fenced, SimpleNamespace(file=SimpleNamespace(abs_src_path=page))) == fenced
+    )
 
 
 def test_missing_or_unrenderable_paths_are_refused(tmp_path, capsys):
