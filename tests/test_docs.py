@@ -1,12 +1,16 @@
 """The README and the documentation pages: every file they link exists (a figure named but never
-committed shows as a broken image)."""
+committed shows as a broken image), the README stays short, and its results table is the one
+its data renders."""
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
 import pytest
+
+from lamp_agents.experiment.stats import summary_table
 
 ROOT = Path(__file__).resolve().parents[1]
 LINK = re.compile(r"\]\(([^)\s]+)\)")  # [text](target) and ![alt](target)
@@ -42,3 +46,15 @@ def test_the_docs_have_pages_for_every_part():
     assert {"index.md", "envs.md", "rewards.md", "experiment.md", "cli.md", "development.md",
             "agents/feature-sac.md", "agents/mwm.md", "agents/sb3.md",
             "results/index.md"} <= names  # fmt: skip
+
+
+def test_the_readme_is_short_and_names_no_machine():
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 250
+    assert not re.search(r"AVX|AMX|EPYC|2-core|lent", text)
+
+
+def test_the_readmes_results_table_is_the_small_grids_summary():
+    summary = json.loads((ROOT / "docs/results/small_experiment/summary.json").read_text())
+    arms = summary_table(summary).split("\n\n")[0]
+    assert arms in (ROOT / "README.md").read_text()
