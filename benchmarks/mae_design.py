@@ -1,7 +1,7 @@
 """Does the MWM agent's MAE see the reach target? Which variant does, and at what cost.
 
 ``lamp diagnose`` found that a ``small`` MWM run from scratch on ``LampReachTarget-v0`` could
-not predict its own reward (README: the world-model agent). The reward is minus the tip's
+not predict its own reward (docs/results/mwm.md). The reward is minus the tip's
 distance to a red sphere that covers about 2 x 2 pixels of the 64 x 64 front view, so the
 representation has to say where that sphere is. This script measures which MAE does:
 

@@ -12,8 +12,8 @@ and X-CLIP base/32 (the video reward) at 224x224.
   per-frame work done once (for X-CLIP only the patch embedding is per frame: its vision tower
   mixes the frames of a clip, so each step's clip still costs a tower pass).
 
-Prints frames/s of both (the best of ``--repeats`` runs each, since a shared 2-core machine is
-noisy) and their ratio. Target: at least 3x for R3M.
+Prints frames/s of both (the best of ``--repeats`` runs each, since a shared machine is noisy)
+and their ratio. Target: at least 3x for R3M.
 """
 
 from __future__ import annotations

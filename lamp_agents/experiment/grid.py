@@ -84,13 +84,14 @@ PRESETS: dict[str, ExperimentConfig] = {
         name="quick", pretrain_steps=2_000, finetune_steps=8_000, eval_every=2_000,
         arms=("scratch", "p2e", "lamp"),
     ),
-    # Two tasks x three seeds x four arms, the envs' 150-step episodes, sized for 2 workers
-    # in 2 hours on a 2-core AVX2 CPU (33 units; see the README for what it measured).
+    # Two tasks x three seeds x four arms, the envs' 150-step episodes, sized for 2 workers on a
+    # 2-core CPU (33 units; its measured run: docs/results/small_experiment.md).
     "small": ExperimentConfig(
         name="small", pretrain_steps=3_000, finetune_steps=8_000, eval_every=2_000,
         tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
     ),
-    # The README's reference table: feature-SAC from scratch on all eight tasks, three seeds.
+    # The eight-task table (docs/results/feature_sac_table.md): feature-SAC from scratch on all
+    # eight tasks, three seeds.
     "table": ExperimentConfig(
         name="table", pretrain_steps=1, finetune_steps=20_000, eval_every=5_000,
         tasks=TASK_IDS, seeds=(0, 1, 2), arms=("scratch",),

@@ -85,7 +85,7 @@ def run_on_ray(
         ray.init(address=address)
     elif started_here:
         # Ray runs its workers at niceness 15: on a machine doing anything else, a local
-        # instance's runs were starved (20x slower here); the runs are this process's point.
+        # instance's runs are starved; the runs are this process's point.
         ray.init(num_cpus=num_cpus, include_dashboard=False, _system_config={"worker_niceness": 0})
     try:
         resources = unit_resources(spec.device, ray.cluster_resources())

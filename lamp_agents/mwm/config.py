@@ -3,8 +3,7 @@
 ``PRESETS["paper"]`` is :class:`MWMConfig` as is (appendix tables: MAE, world model, actor
 critic, Plan2Explore, RND); ``small`` trains on a 2-core CPU (64 px, narrow networks, an update
 every 10 env steps) and ``tiny`` exists for the tests (seconds per run). Where the paper is
-silent (the schedule, the evaluation) the values are those of the LAMP reference code as
-summarised in the README.
+silent (the schedule, the evaluation) the values are those of the LAMP reference code.
 """
 
 from __future__ import annotations
@@ -117,7 +116,7 @@ class MWMConfig(SideBySideEvaluation):
     # Big batches in chunks on a CPU (``lamp_agents.nets.chunked``; 0 = all at once): frames
     # for the ViTs (MAE steps as accumulated micro-batches), start states for the imagined
     # rollouts' heads and Plan2Explore ensemble. The same update, cut up, because on a CPU fresh
-    # GB-sized temporaries cost more in page faults than in arithmetic (README: agent speed).
+    # GB-sized temporaries cost more in page faults than in arithmetic (benchmarks/agent_speed.py).
     frame_chunk: int = 64
     imag_chunk: int = 128
     compile: bool = False  # torch.compile the big networks (GPU; minutes to start on a CPU)
