@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import gymnasium as gym
@@ -52,10 +53,17 @@ class LampEnv(gym.Env):
             raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        if not 16 <= int(image_size) <= 512:
-            raise ValueError(f"image_size must be between 16 and 512 pixels, got {image_size}")
-        if not 16 <= int(render_size) <= 2048:
-            raise ValueError(f"render_size must be between 16 and 2048 pixels, got {render_size}")
+        _check_int("image_size", image_size, 16, 512)
+        _check_int("render_size", render_size, 16, 2048)
+        _check_int("substeps", substeps, 1, 10_000)
+        # pybullet integrates any timestep and clips any displacement without complaint, and a
+        # NaN would only surface as NaN states: refuse what cannot make sense here
+        for name, value, high in (("timestep", timestep, 0.1), ("max_delta", max_delta, 1.0)):
+            real = isinstance(value, numbers.Real) and not isinstance(value, bool)
+            if not real or not 0.0 < value <= high:
+                raise ValueError(f"{name} must be a number in (0, {high}], got {value!r}")
+        if not isinstance(shadows, bool | np.bool_):
+            raise ValueError(f"shadows must be True or False, got {shadows!r}")
         self.image_size = int(image_size)
         self.reward_type = reward_type
         self.render_mode = render_mode
@@ -114,6 +122,15 @@ class LampEnv(gym.Env):
     def close(self) -> None:
         self.sim.close()
 
+    def __reduce_ex__(self, protocol: object) -> Any:
+        """Refuse ``copy.copy``, ``copy.deepcopy`` and ``pickle``: a copy would share (or, once
+        unpickled, point at) this env's pybullet simulation, not hold its own."""
+        raise TypeError(
+            f"a {type(self).__name__} cannot be copied or pickled: it drives a pybullet "
+            "simulation that a copy would share; make another env with gymnasium.make(...) "
+            "(vectorised envs: pass a function that makes one)"
+        )
+
     # --- helpers ----------------------------------------------------------------------------
 
     def _observation(self) -> dict[str, np.ndarray]:
@@ -128,6 +145,13 @@ class LampEnv(gym.Env):
         they are (``objects``: class names)."""
         info = {"is_success": bool(self._succeeded), **self.task.info()}
         return {key: _numpy_scalar(value) for key, value in info.items()}
+
+
+def _check_int(name: str, value: Any, low: int, high: int) -> None:
+    """``value`` is an integer (not a bool, a float or a string) in ``[low, high]``."""
+    integer = isinstance(value, int | np.integer) and not isinstance(value, bool)
+    if not integer or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer from {low} to {high}, got {value!r}")
 
 
 def _numpy_scalar(value: Any) -> Any:

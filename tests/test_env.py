@@ -1,5 +1,7 @@
 """The Gymnasium contract of every registered env: checkers, seeding, bad input, vectorization."""
 
+import copy
+import pickle
 import warnings
 
 import gymnasium as gym
@@ -142,8 +144,41 @@ def test_bad_arguments_name_what_is_valid():
     with pytest.raises(ValueError, match="rgb_array"):
         LampEnv(task="reach_target", render_mode="human")
     for size in (-5, 0, 100_000):  # used to abort the interpreter (bad_alloc) or divide by 0
-        with pytest.raises(ValueError, match="render_size must be between 16 and 2048"):
+        with pytest.raises(ValueError, match="render_size must be an integer from 16 to 2048"):
             LampEnv(task="reach_target", render_mode="rgb_array", render_size=size)
+
+
+@pytest.mark.parametrize(
+    ("setting", "value", "message"),
+    [
+        ("substeps", 0, "substeps must be an integer from 1 to 10000, got 0"),
+        ("substeps", -3, "substeps must be an integer from 1 to 10000, got -3"),
+        ("substeps", 2.5, "substeps must be an integer from 1 to 10000, got 2.5"),
+        ("timestep", 0.0, r"timestep must be a number in \(0, 0.1\], got 0.0"),
+        ("timestep", float("nan"), r"timestep must be a number in \(0, 0.1\], got nan"),
+        ("timestep", -0.002, r"timestep must be a number in \(0, 0.1\], got -0.002"),
+        ("max_delta", 0, r"max_delta must be a number in \(0, 1.0\], got 0"),
+        ("max_delta", float("inf"), r"max_delta must be a number in \(0, 1.0\], got inf"),
+        ("image_size", 32.7, "image_size must be an integer from 16 to 512, got 32.7"),
+        ("image_size", "64", "image_size must be an integer from 16 to 512, got '64'"),
+        ("shadows", "no", "shadows must be True or False, got 'no'"),
+    ],
+)
+def test_physics_and_image_settings_that_cannot_make_sense_are_refused(setting, value, message):
+    # each used to build an env that stepped (substeps <= 0: time stood still; NaN timestep:
+    # NaN states) or failed later with an unrelated error
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        gym.make("lamp_envs:LampReachTarget-v0", **{setting: value})
+
+
+@pytest.mark.parametrize("copier", [copy.deepcopy, pickle.dumps])
+def test_an_env_refuses_to_be_copied(reach, copier):
+    # a deepcopy used to share the original's pybullet client: stepping one moved the other
+    for env in (reach, reach.unwrapped):
+        with pytest.raises(TypeError, match="cannot be copied or pickled: it drives a pybullet"):
+            copier(env)
+    with pytest.raises(TypeError, match="cannot be copied or pickled"):
+        copy.copy(reach.unwrapped)  # (a wrapper's shallow copy shares its env, as in Python)
 
 
 def test_sparse_reward_is_latched_success():
