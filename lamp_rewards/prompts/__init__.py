@@ -21,6 +21,7 @@ returned verbatim: they carry their own punctuation (some end in a comma, as pri
 
 from __future__ import annotations
 
+import codecs
 import os
 from collections.abc import Sequence
 from importlib import resources
@@ -47,8 +48,9 @@ _DEFAULT_NOUN = "object"  # what a user prompt's [NOUN] becomes when the scene l
 
 
 def _parse_lines(text: str) -> tuple[str, ...]:
-    """Entries of a one-entry-a-line text: stripped, blank and ``#`` lines skipped."""
-    lines = (line.strip() for line in text.splitlines())
+    """Entries of a one-entry-a-line text (any line endings): runs of whitespace (tabs,
+    non-breaking spaces) made one space, ends stripped, blank and ``#`` lines skipped."""
+    lines = (" ".join(line.split()) for line in text.splitlines())
     return tuple(line for line in lines if line and not line.startswith("#"))
 
 
@@ -177,14 +179,18 @@ def sample_instruction(style: int, objects: Sequence[str], rng: np.random.Genera
 
 
 def load_prompt_file(path: str | os.PathLike) -> tuple[str, ...]:
-    """Instructions from a UTF-8 text file, one a line (blank lines and ``#`` comments skipped)."""
+    """Instructions from a UTF-8 text file, one a line (blank lines and ``#`` comments skipped),
+    as editors save it: with or without a byte-order mark (UTF-16 too, where one says so), with
+    Unix, Windows or old Mac line endings."""
     expected = "a UTF-8 text file with one instruction a line (lines starting with '#' skipped)"
     file = Path(path)
     if not file.is_file():
         what = "is a directory" if file.is_dir() else "not found"
         raise ValueError(f"prompt file {str(path)!r} {what}; expected {expected}")
     try:
-        text = file.read_text(encoding="utf-8")
+        raw = file.read_bytes()
+        utf16 = raw.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE))
+        text = raw.decode("utf-16" if utf16 else "utf-8-sig")  # either drops its mark
     except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(
             f"cannot read prompt file {str(path)!r} ({exc}); expected {expected}"

@@ -235,6 +235,23 @@ def test_load_prompt_file(tmp_path):
     assert P.load_prompt_file(str(path)) == P.load_prompt_file(path)
 
 
+EDITOR_SAVES = {
+    # Windows Notepad's UTF-8: a byte-order mark, CRLF, trailing blank lines
+    "utf-8 with BOM, CRLF": "\ufeff# my prompts\r\nOpen the drawer\r\n\r\n".encode() + b"\r\n",
+    "utf-16 (Notepad's 'Unicode')": "# my prompts\r\nOpen the drawer\r\n".encode("utf-16"),
+    "classic Mac CR": b"# my prompts\rOpen the drawer\r\r",
+    "tabs and no-break spaces": "Open\tthe\u00a0 drawer \n\n\n".encode(),
+}
+
+
+@pytest.mark.parametrize("editor", sorted(EDITOR_SAVES))
+def test_a_prompt_file_as_editors_save_it(tmp_path, editor):
+    # the BOM used to stay in the first prompt (and kept a first '#' line from being a comment)
+    path = tmp_path / "prompts.txt"
+    path.write_bytes(EDITOR_SAVES[editor])
+    assert P.load_prompt_file(path) == ("Open the drawer",)
+
+
 @pytest.mark.parametrize("case", ["missing", "directory", "not utf-8", "comments only"])
 def test_load_prompt_file_errors(tmp_path, case):
     path = tmp_path / "prompts.txt"
