@@ -29,6 +29,7 @@ from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
 from lamp_agents.feature_sac.policy import FeatureSACPolicy
+from lamp_agents.feature_sac.update import FeatureSAC
 from lamp_agents.files import replacing
 from lamp_agents.locks import hold_logdir
 from lamp_agents.sb3.action_repeat import repeat_wrapper
@@ -138,7 +139,7 @@ def make_pretrain_venv(
 
 def new_agent(config: FeatureSACConfig, venv: VecEnv, seed: int, device: str = "cpu") -> SAC:
     """An untrained SAC of the config's sizes on ``venv``."""
-    return SAC(
+    return FeatureSAC(
         FeatureSACPolicy,
         venv,
         seed=seed,

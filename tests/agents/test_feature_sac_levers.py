@@ -5,6 +5,7 @@ update ratio."""
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from gymnasium import spaces
 from torch import nn
 
@@ -165,3 +166,98 @@ def test_lever_fields_are_checked():
     for bad in ({"n_steps": 0}, {"success_fraction": 1.5}, {"action_repeat": 4}):
         with pytest.raises(ValueError):
             get_config("default", **bad)  # 150-step episodes: a repeat of 4 does not divide
+
+
+def gradients_at_each_step(agent, steps):
+    """Every optimizer step's gradients, in order, and the losses SB3's logger recorded."""
+    grads = []
+
+    def record(optimizer, *_):
+        grads.append([p.grad.clone() for g in optimizer.param_groups for p in g["params"]])
+
+    optimizers = [agent.actor.optimizer, agent.critic.optimizer, agent.ent_coef_optimizer]
+    handles = [opt.register_step_pre_hook(record) for opt in optimizers]
+    torch.manual_seed(7)
+    np.random.seed(7)  # noqa: NPY002 (the buffer's sampling)
+    agent.train(gradient_steps=steps, batch_size=16)
+    for handle in handles:
+        handle.remove()
+    losses = {k: agent.logger.name_to_value[f"train/{k}"] for k in ("actor_loss", "critic_loss")}
+    return grads, losses
+
+
+def test_the_package_update_is_sb3s_on_the_same_batch_and_weights():
+    from stable_baselines3 import SAC
+
+    from lamp_agents.feature_sac.update import FeatureSAC
+
+    config = get_config("tiny", n_steps=2, learning_starts=40)
+    venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
+    ours = train.new_agent(config, venv, seed=0)
+    assert isinstance(ours, FeatureSAC)
+    ours.learn(60)  # 40 random steps, then 20 updates: weights and buffer no longer fresh
+    kwargs = config.sac_kwargs()
+    theirs = SAC(type(ours.policy), venv, policy_kwargs=config.policy_kwargs(), **kwargs)
+    theirs.set_parameters(ours.get_parameters())  # networks and optimizer states
+    with torch.no_grad():
+        theirs.log_ent_coef.copy_(ours.log_ent_coef)
+    theirs.replay_buffer = ours.replay_buffer
+    theirs.set_logger(ours.logger)
+    # one gradient step: temperature, critic and actor see the same batch and weights
+    (ours_grads, ours_losses), (theirs_grads, theirs_losses) = (
+        gradients_at_each_step(agent, 1) for agent in (ours, theirs)
+    )
+    assert len(ours_grads) == len(theirs_grads) == 3
+    for mine, sb3 in zip(ours_grads, theirs_grads, strict=True):
+        for a, b in zip(mine, sb3, strict=True):
+            # float32 sums in another order: equal to a thousandth of the tensor's scale
+            assert (a - b).abs().max() <= 1e-3 * b.abs().max()
+    for key, value in ours_losses.items():
+        assert value == pytest.approx(theirs_losses[key], rel=1e-4), key
+    assert ours_losses["critic_loss"] > 0
+
+
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_the_actor_pass_q_values_and_action_gradients_are_the_critics(layer_norm):
+    from lamp_agents.feature_sac.update import critic_values_at
+
+    config = get_config("tiny", critic_layer_norm=layer_norm, learning_starts=20)
+    venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
+    agent = train.new_agent(config, venv, seed=0)
+    agent.learn(30)
+    data = agent.replay_buffer.sample(16)
+    values = []
+    for fused in (True, False):
+        actions = data.actions.clone().requires_grad_(True)
+        if fused:
+            q = critic_values_at(agent.critic, data.observations, actions)
+        else:
+            q = torch.cat(agent.critic(data.observations, actions), dim=1)
+        q.sum().backward()
+        values.append((q.detach(), actions.grad))
+    (q_fused, grad_fused), (q_sb3, grad_sb3) = values
+    assert q_fused.shape == (16, 2)
+    assert torch.allclose(q_fused, q_sb3, atol=1e-5)
+    assert torch.allclose(grad_fused, grad_sb3, atol=1e-5)
+    assert grad_fused.abs().sum() > 0
+
+
+def test_the_package_update_leaves_a_probed_critic_body_frozen():
+    config = get_config("tiny", max_episode_steps=20, learning_starts=20)
+    venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
+    agent = train.new_agent(config, venv, seed=0)
+    agent.learn(30)
+    linear_probe_critic(agent)
+    bodies = [
+        p.detach().clone() for q in agent.policy.critic.q_networks for p in q[:-1].parameters()
+    ]
+    heads = [q[-1].weight.detach().clone() for q in agent.policy.critic.q_networks]
+    agent.train(gradient_steps=2, batch_size=16)
+    after = [p for q in agent.policy.critic.q_networks for p in q[:-1].parameters()]
+    assert all(
+        torch.equal(a, b) and not a.requires_grad for a, b in zip(after, bodies, strict=True)
+    )
+    assert not any(
+        torch.equal(q[-1].weight, h)
+        for q, h in zip(agent.policy.critic.q_networks, heads, strict=True)
+    )

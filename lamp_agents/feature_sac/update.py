@@ -1,0 +1,125 @@
+"""Feature-SAC's update: SB3's SAC update, the same math in the same order, with less work.
+
+SB3's ``SAC.train`` per gradient step (Haarnoja et al. 2018, learned temperature):
+
+1. ``a~, log pi(a~|s) = actor(s)``; temperature loss ``-log(alpha) (log pi + H_target)``;
+2. target ``y = r_n + (1 - done) gamma_n (min_j Q'_j(s', a') - alpha log pi(a'|s'))``,
+   ``a' ~ actor(s')`` (``r_n``, ``gamma_n``: the buffer's n-step return and discount);
+3. critic loss ``1/2 sum_j mse(Q_j(s, a), y)``, one Adam step;
+4. actor loss ``mean(alpha log pi(a~|s) - min_j Q_j(s, a~))`` on the updated critics, one step;
+5. Polyak averaging of the target critics.
+
+What :class:`FeatureSAC` does differently, none of which changes a number:
+
+- step 4 computes no gradient for the critics' weights (SB3 computes them and zeroes them at the
+  next critic step): the critics' parameters are excluded from that backward pass, and the
+  first layer's observation half ``W_s f(s) + b`` is computed once without a graph, so the
+  backward pass runs through the critics only as far as the action ``a~``;
+- losses are logged as the mean of one tensor per update round instead of a Python float per
+  gradient step, and the Polyak update is one fused ``torch._foreach_lerp_`` call.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from stable_baselines3 import SAC
+from torch import nn
+
+
+def critic_values_at(critic: nn.Module, observations: dict, actions: torch.Tensor) -> torch.Tensor:
+    """``(batch, n_critics)`` Q-values at ``actions`` with gradients for ``actions`` only.
+
+    The features and each first layer's observation half are computed without a graph; the
+    critics' weights take no part in the backward pass (their ``requires_grad`` is off)."""
+    with torch.no_grad():
+        features = critic.extract_features(observations, critic.features_extractor)
+    width = features.shape[1]
+    values = []
+    for q_net in critic.q_networks:
+        first: nn.Linear = q_net[0]
+        with torch.no_grad():
+            state_part = F.linear(features, first.weight[:, :width], first.bias)
+        hidden = state_part + F.linear(actions, first.weight[:, width:])
+        values.append(q_net[1:](hidden))
+    return torch.cat(values, dim=1)
+
+
+class FeatureSAC(SAC):
+    """SB3's SAC with :func:`train` doing the same update with less work (module docs)."""
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        critic_params = list(self.critic.parameters())
+        target_params = list(self.critic_target.parameters())
+        logs: dict[str, list[torch.Tensor]] = {"ent_coef": [], "actor": [], "critic": []}
+
+        for gradient_step in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            if self.use_sde:
+                self.actor.reset_noise()
+            actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+
+            # 1. temperature
+            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+                ent_coef = torch.exp(self.log_ent_coef.detach())
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach())
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.mean().backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+            logs["ent_coef"].append(ent_coef.detach())
+
+            # 2. the bootstrapped target
+            with torch.no_grad():
+                next_actions, next_log_prob = self.actor.action_log_prob(data.next_observations)
+                next_q = torch.cat(self.critic_target(data.next_observations, next_actions), 1)
+                next_q = next_q.min(dim=1, keepdim=True).values
+                next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
+                target = data.rewards + (1 - data.dones) * discounts * next_q
+
+            # 3. critics
+            current = self.critic(data.observations, data.actions)
+            critic_loss = 0.5 * sum(F.mse_loss(q, target) for q in current)
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()  # type: ignore[union-attr]
+            self.critic.optimizer.step()
+            logs["critic"].append(critic_loss.detach())  # type: ignore[union-attr]
+
+            # 4. actor, through the updated critics to the action only
+            trainable = [param.requires_grad for param in critic_params]  # a probe freezes some
+            for param in critic_params:
+                param.requires_grad_(False)
+            q_pi = critic_values_at(self.critic, data.observations, actions_pi)
+            for param, flag in zip(critic_params, trainable, strict=True):
+                param.requires_grad_(flag)
+            actor_loss = (ent_coef * log_prob - q_pi.min(dim=1, keepdim=True).values).mean()
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            logs["actor"].append(actor_loss.detach())
+
+            # 5. target critics
+            if gradient_step % self.target_update_interval == 0:
+                with torch.no_grad():
+                    torch._foreach_lerp_(target_params, critic_params, self.tau)
+                    for stats, target_stats in zip(
+                        self.batch_norm_stats, self.batch_norm_stats_target, strict=True
+                    ):
+                        target_stats.copy_(stats)
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for name, values in logs.items():
+            key = name if name == "ent_coef" else f"{name}_loss"
+            self.logger.record(f"train/{key}", float(torch.stack(values).mean()))
+
+
+__all__ = ["FeatureSAC", "critic_values_at"]
