@@ -23,7 +23,7 @@ from lamp_agents.experiment.driver import BACKENDS
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
 from lamp_agents.locks import LogdirInUse
 from lamp_envs import PRETRAIN_ENV_ID
-from lamp_rewards import DEFAULT_PROMPT_STYLE
+from lamp_rewards import DEFAULT_PROMPT_STYLE, PROMPT_STYLES
 
 DEFAULT_PRESET = "quick"
 
@@ -47,6 +47,15 @@ def non_negative_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def prompt_style(text: str) -> int:
+    """argparse type: one of the paper's prompt styles (1-6)."""
+    value = non_negative_int(text)
+    if value not in PROMPT_STYLES:
+        styles = ", ".join(map(str, PROMPT_STYLES))
+        raise argparse.ArgumentTypeError(f"unknown prompt style {value}; valid styles: {styles}")
     return value
 
 
@@ -181,9 +190,15 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
 
 def _other_agent_hint(args: argparse.Namespace) -> str:
     """Where ``--preset`` / ``--set`` fail for the default agent but suit another one (``lamp
-    pretrain --preset small --set rssm_deter=128`` means MWM), say which ``--agent`` to add."""
+    pretrain --preset small --set rssm_deter=128`` means MWM), say which ``--agent`` to add;
+    nothing where the error is not the config's."""
     if args.preset is None and not args.set:
         return ""
+    try:
+        importlib.import_module(AGENTS[args.agent]).config(args)
+        return ""  # the default agent takes this config: the error is another one
+    except ValueError:
+        pass
     for other, module_name in AGENTS.items():
         if other == args.agent:
             continue
@@ -265,7 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--arms", nargs="+", help=f"among {', '.join(ARMS)} (default: the preset's)")
     exp.add_argument("--seeds", nargs="+", type=non_negative_int, help="(default: the preset's)")
     exp.add_argument(
-        "--prompt-styles", nargs="+", type=int, default=[DEFAULT_PROMPT_STYLE],
+        "--prompt-styles", nargs="+", type=prompt_style, default=[DEFAULT_PROMPT_STYLE],
         help="Figure 6: e.g. 1 2 6",
     )  # fmt: skip
     exp.add_argument(
@@ -282,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     exp.add_argument("--logdir", help="(default: lamp_runs/PRESET)")
     exp.add_argument(
-        "--workers", type=int, default=2,
+        "--workers", type=non_negative_int, default=2,
         help="worker processes (0: in-process); with --backend ray, a local Ray's CPUs",
     )  # fmt: skip
     exp.add_argument(
@@ -363,8 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pre.add_argument("--env", default=PRETRAIN_ENV_ID)
     pre.add_argument(
-        "--prompt-style", type=int, default=DEFAULT_PROMPT_STYLE, help="the paper's style 1-6"
-    )
+        "--prompt-style", type=prompt_style, default=DEFAULT_PROMPT_STYLE,
+        help="the paper's style 1-6",
+    )  # fmt: skip
     _run_arguments(pre, steps=30_000)
 
     fin = sub.add_parser(

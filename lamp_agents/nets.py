@@ -16,6 +16,8 @@ import torch
 from torch import nn
 from torch.utils.checkpoint import checkpoint
 
+from lamp_agents.settings import check_finite
+
 
 def mlp(
     in_dim: int,
@@ -52,6 +54,13 @@ class OptimizerConfig:
     clip: float = 100.0
     weight_decay: float = 1e-6
     warmup: int = 0  # linear learning-rate warmup, in updates
+
+    def __post_init__(self) -> None:
+        check_finite(self)
+        if not (self.lr > 0 and self.eps > 0 and self.clip > 0):
+            raise ValueError(f"lr, eps and clip must be positive, got {self}")
+        if self.weight_decay < 0 or self.warmup < 0:
+            raise ValueError(f"weight_decay and warmup must be >= 0, got {self}")
 
 
 class Optimizer:

@@ -12,6 +12,7 @@ empty for ``()``), and nested dataclasses (``field.subfield=value``).
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Sequence
@@ -43,9 +44,12 @@ def _parse(text: str, kind: Any, name: str) -> Any:
         raise ValueError(f"{name} must be true or false, got {text!r}")
     if kind in (int, float):
         try:
-            return kind(text)
+            value = kind(text)
         except ValueError:
             raise ValueError(f"{name} must be {kind.__name__}, got {text!r}") from None
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be a finite number, got {text!r}")
+        return value
     if kind is str:
         return text
     raise ValueError(f"{name} has a type ({kind}) that cannot be set from the command line")
@@ -81,6 +85,22 @@ def parse_assignments(config_cls: type, assignments: Sequence[str]) -> dict[str,
     return out
 
 
+def check_finite(config: Any) -> None:
+    """A ValueError naming the first float field of a dataclass that is NaN or infinite."""
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{field.name} must be a finite number, got {value}")
+
+
+def check_positive(config: Any, names: Sequence[str]) -> None:
+    """A ValueError naming the first of ``names`` that is not a positive integer."""
+    for name in names:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
 class SideBySideEvaluation:
     """For agent configs with ``eval_episodes`` and ``eval_envs`` (the episodes that run side by
     side): how many evaluation envs to build."""
@@ -94,4 +114,4 @@ class SideBySideEvaluation:
         return min(self.eval_envs, self.eval_episodes)
 
 
-__all__ = ["SideBySideEvaluation", "parse_assignments"]
+__all__ = ["SideBySideEvaluation", "check_finite", "check_positive", "parse_assignments"]

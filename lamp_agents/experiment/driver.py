@@ -43,7 +43,7 @@ from lamp_agents.experiment.storage import (
     read_rows,
     record_run,
 )
-from lamp_rewards import DEFAULT_PROMPT_STYLE
+from lamp_rewards import DEFAULT_PROMPT_STYLE, MODEL_LOADERS
 
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended
 STEPS_FILE = ".steps"  # a job's env steps so far, for the driver's progress bar
@@ -225,10 +225,16 @@ def run_experiment(
         reward_models,
     )
     checkpoints = dict(reward_checkpoints or {})
-    missing = sorted({r.pretraining.reward_model for r in grid if r.pretraining} - {"builtin"})
-    missing = [m for m in missing if m not in checkpoints]
+    used = {r.pretraining.reward_model for r in grid if r.pretraining} | {DEFAULT_REWARD_MODEL}
+    missing = [m for m in sorted(used - {DEFAULT_REWARD_MODEL}) if m not in checkpoints]
     if missing:
         raise ValueError(f"reward models {missing} need --reward-checkpoint NAME=PATH")
+    unused = sorted(set(checkpoints) - used)  # a typo, or a model no run of this grid uses
+    if unused:
+        raise ValueError(
+            f"--reward-checkpoint for {unused}, which no run uses (reward models of this grid: "
+            f"{', '.join(sorted(used))}; names: {', '.join(sorted(MODEL_LOADERS))})"
+        )
     spec = AgentSpec(
         agent, config, dict(agent_overrides or {}), checkpoints, tune_instruction, device
     )

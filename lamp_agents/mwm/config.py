@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from lamp_agents.nets import OptimizerConfig
-from lamp_agents.settings import SideBySideEvaluation
+from lamp_agents.settings import SideBySideEvaluation, check_finite
 
 EXPLORATIONS = ("p2e", "rnd", "none")
 
@@ -124,6 +124,7 @@ class MWMConfig(SideBySideEvaluation):
     def __post_init__(self) -> None:
         """Refuse values that would fail much later, inside a network or a loop (a ``--set``
         typo should not cost a prefill)."""
+        check_finite(self)
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type == "int" and value < (0 if f.name in ZERO_ALLOWED else 1):

@@ -23,7 +23,7 @@ from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCal
 from lamp_agents.sb3.finetune import finetune, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
-from lamp_agents.settings import SideBySideEvaluation
+from lamp_agents.settings import SideBySideEvaluation, check_finite, check_positive
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 MODEL_FILE = "model.zip"
@@ -43,6 +43,20 @@ class PPOConfig(SideBySideEvaluation):
     max_episode_steps: int = 150
     eval_episodes: int = 20
     eval_envs: int = 20  # evaluation episodes run side by side (one batch per step)
+
+    def __post_init__(self) -> None:
+        """Refuse values SB3 would fail on inside a run (or silently misuse)."""
+        check_finite(self)
+        check_positive(self, ("n_steps", "batch_size", "n_epochs", "image_size",
+                              "max_episode_steps", "eval_episodes", "eval_envs"))  # fmt: skip
+        if self.n_steps < 2:  # SB3 asserts n_steps * n_envs > 1 (one env here)
+            raise ValueError(f"n_steps must be at least 2, got {self.n_steps}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.ent_coef < 0:
+            raise ValueError(f"ent_coef must be >= 0, got {self.ent_coef}")
 
     def ppo_kwargs(self) -> dict[str, Any]:
         return {
@@ -65,9 +79,13 @@ PRESETS: dict[str, PPOConfig] = {
 
 
 def get_config(preset: str = "default", **overrides: Any) -> PPOConfig:
+    """A preset with fields replaced; unknown preset or field names raise a ``ValueError``."""
     if preset not in PRESETS:
         raise ValueError(f"unknown PPO preset {preset!r}; choose from {sorted(PRESETS)}")
-    return replace(PRESETS[preset], **overrides)
+    try:
+        return replace(PRESETS[preset], **overrides)
+    except TypeError as error:
+        raise ValueError(f"bad PPOConfig field: {error}") from error
 
 
 def _learn(

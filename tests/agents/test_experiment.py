@@ -186,6 +186,13 @@ def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
         ("--tune-instruction", "-3", "must be >= 0"),  # was accepted as 0
         ("--device", "gpu0", "not a torch device"),
         ("--device", "cuda:15", "CUDA device(s)"),  # not on this machine: refused up front
+        # each of these used to be accepted: a traceback inside the run, or silently ignored
+        ("--device", "xpu", "lamp runs on cpu, cuda, mps devices only"),
+        ("--workers", "-1", "--workers: must be >= 0"),
+        ("--set", "learning_rate=inf", "learning_rate must be a finite number, got 'inf'"),
+        ("--set", "alpha=nan", "alpha must be a finite number, got 'nan'"),
+        ("--reward-checkpoint", "clip=/models/clip.pt", "for ['clip'], which no run uses"),
+        ("--reward-checkpoint", "r3m=/models/r3m.pt", "for ['r3m'], which no run uses"),
     ],
 )
 def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys):
@@ -196,6 +203,25 @@ def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys)
     err = capsys.readouterr().err
     assert value.split("=")[0] in err and valid in err
     assert not os.listdir(tmp_path)  # refused before anything was written
+
+
+@pytest.mark.parametrize(
+    ("agent", "setting", "message"),
+    [  # a traceback from inside SB3 or the MWM agent, after the logdir was written, before
+        ("ppo", "n_steps=-4", "n_steps must be a positive integer, got -4"),
+        ("ppo", "learning_rate=0", "learning_rate must be positive, got 0.0"),
+        ("mwm", "model_optimizer.warmup=-5", "weight_decay and warmup must be >= 0"),
+        ("mwm", "reward_scale=1e999", "reward_scale must be a finite number"),
+    ],
+)
+def test_bad_settings_of_every_agent_are_refused_up_front(agent, setting, message, tmp_path,
+                                                          capsys):  # fmt: skip
+    argv = [*ARGS, "--agent", agent, "--set", setting, "--logdir", str(tmp_path)]
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not os.listdir(tmp_path)
 
 
 @pytest.mark.parametrize(("agent", "arm"), [("ppo", "lamp"), ("mwm", "lamp")])

@@ -134,7 +134,7 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     rows = (tmp_path / "ft" / "curve.csv").read_text().splitlines()
     assert rows[0].startswith("step,success_rate") and rows[-1].startswith(f"{steps},")
     whole = train.finetune(tmp_path / "pre", "LampPushButton-v0", steps, tmp_path / "whole",
-                           eval_every=10_000, progress=False, critic_probe=False)  # fmt: skip
+                           eval_every=10_000, progress=False, finetune_critic="bodies")  # fmt: skip
     assert all(not torch.equal(a, b) for a, b in zip(bodies, critic_bodies(whole), strict=True))
 
 
@@ -221,11 +221,26 @@ def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
         (["--device", "cuda:99"], "cuda:99: this machine has"),
         (["--seed", "-1"], "--seed: must be >= 0, got -1"),  # was gymnasium's traceback
         (["--set", "gamma=1.5"], "gamma must be in (0, 1]"),
+        # these used to start a run: a traceback in it, or an infinite temperature
+        (["--device", "meta"], "meta: lamp runs on cpu, cuda, mps devices only"),
+        (["--set", "ent_coef=inf"], "ent_coef must be positive or 'auto[_INIT]', got 'inf'"),
+        (["--set", "learning_rate=nan"], "learning_rate must be a finite number, got 'nan'"),
     ]:
         with pytest.raises(SystemExit) as exit_info:
             main(["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path), *bad])
         assert exit_info.value.code == 2
         assert message in capsys.readouterr().err
+
+
+def test_a_bad_prompt_style_is_refused_before_the_logdir_is_made(tmp_path, capsys):
+    # it used to be refused after config.json was written, with a hint to use --agent mwm
+    # (which refuses it too)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["pretrain", "--preset", "tiny", "--prompt-style", "9", "--logdir", f"{tmp_path}/p"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "--prompt-style: unknown prompt style 9; valid styles: 1, 2, 3, 4, 5, 6" in err
+    assert "--agent mwm" not in err and not (tmp_path / "p").exists()
 
 
 def test_a_second_process_on_a_logdir_is_refused(tmp_path, capsys):
