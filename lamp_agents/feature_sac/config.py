@@ -12,6 +12,10 @@ from typing import Any
 from lamp_agents.settings import SideBySideEvaluation
 
 NOVELTIES = ("p2e", "rnd")
+# "probe": the paper's linear probe, bodies frozen under fresh output layers; "bodies": bodies
+# trained from their pretrained weights under fresh output layers (URLB); "fresh": critics
+# re-initialised whole (Mastering URLB's init_critic=false; PEBBLE's reset).
+FINETUNE_CRITICS = ("probe", "bodies", "fresh")
 
 
 @dataclass(frozen=True)
@@ -46,9 +50,10 @@ class FeatureSACConfig(SideBySideEvaluation):
     novelty_members: int = 5
     novelty_hidden: tuple[int, ...] = (256, 256)
     alpha: float = 0.9  # r = alpha * r_novelty + (1 - alpha) * r_LAMP
-    # Finetuning: the paper linear-probes the critics (bodies frozen under fresh heads); False
-    # trains the bodies too, from their pretrained weights (an ablation; heads are fresh both ways).
-    critic_probe: bool = True
+    # Finetuning: what the pretrained critics become (FINETUNE_CRITICS; the actor is always kept
+    # and trained), and how many critic-only updates come before the first actor update.
+    finetune_critic: str = "probe"
+    critic_warmup: int = 0
 
     def __post_init__(self) -> None:
         """Refuse values SB3 would take and fail on much later (or silently misuse)."""
@@ -81,6 +86,12 @@ class FeatureSACConfig(SideBySideEvaluation):
             )
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+        if self.finetune_critic not in FINETUNE_CRITICS:
+            raise ValueError(
+                f"finetune_critic must be one of {FINETUNE_CRITICS}, got {self.finetune_critic!r}"
+            )
+        if not isinstance(self.critic_warmup, int) or self.critic_warmup < 0:
+            raise ValueError(f"critic_warmup must be an integer >= 0, got {self.critic_warmup!r}")
         if self.novelty not in NOVELTIES:
             raise ValueError(f"novelty must be one of {NOVELTIES}, got {self.novelty!r}")
         if not 0.0 <= self.alpha <= 1.0:
@@ -151,4 +162,4 @@ def get_config(preset: str = "default", **overrides: Any) -> FeatureSACConfig:
         raise ValueError(f"bad FeatureSACConfig field: {error}") from error
 
 
-__all__ = ["NOVELTIES", "PRESETS", "FeatureSACConfig", "get_config"]
+__all__ = ["FINETUNE_CRITICS", "NOVELTIES", "PRESETS", "FeatureSACConfig", "get_config"]

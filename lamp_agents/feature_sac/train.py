@@ -274,27 +274,35 @@ def choose_instruction(
     return max(returns, key=returns.__getitem__), returns
 
 
-def start_finetuning(agent: SAC, critic_probe: bool = True) -> None:
-    """The paper's finetuning protocol on a loaded SAC: the critics become linear probes —
-    frozen bodies under fresh output layers (the pretraining's Q-values are of another reward,
-    on another scale: measured, a VLM-only pretraining returns about -390 per episode where the
-    task's shaped reward gives -4 to -20) — and the temperature restarts at SAC's initial 1.0
-    for the same reason. The actor keeps its pretrained weights and trains fully.
-    ``critic_probe=False`` leaves the bodies trainable (fresh heads all the same)."""
-    if critic_probe:
-        linear_probe_critic(agent)
-    critic = agent.policy.critic
+def start_finetuning(agent: FeatureSAC, critic: str = "probe", critic_warmup: int = 0) -> None:
+    """A loaded pretrained SAC made ready for a task: the actor keeps its weights and trains
+    fully; the temperature restarts at SAC's initial 1.0; the critics become what ``critic``
+    names (:data:`~lamp_agents.feature_sac.config.FINETUNE_CRITICS`): ``"probe"``, the paper's
+    linear probe (frozen bodies under fresh output layers), ``"bodies"`` (trainable bodies
+    under fresh output layers) or ``"fresh"`` (re-initialised whole). Output layers are fresh
+    every way: the pretraining's Q-values are of another reward, on another scale. Then
+    ``critic_warmup`` critic-only updates come before the first actor update."""
+    q_nets = agent.policy.critic.q_networks
     with torch.no_grad():
-        for q_net in critic.q_networks:
-            q_net[-1].reset_parameters()
-        agent.policy.critic_target.load_state_dict(critic.state_dict())
+        layers = [m for q in q_nets for m in q] if critic == "fresh" else [q[-1] for q in q_nets]
+        if critic == "fresh":
+            layers += list(agent.policy.critic.features_extractor.modules())
+        for layer in layers:
+            if hasattr(layer, "reset_parameters"):
+                layer.reset_parameters()
+        agent.policy.critic_target.load_state_dict(agent.policy.critic.state_dict())
         if agent.log_ent_coef is not None:
             agent.log_ent_coef.zero_()
-    optimizer = critic.optimizer
-    critic.optimizer = type(optimizer)(critic.parameters(), **optimizer.defaults)
+    if critic == "probe":
+        linear_probe_critic(agent)
+    optimizer = agent.policy.critic.optimizer
+    agent.policy.critic.optimizer = type(optimizer)(
+        agent.policy.critic.parameters(), **optimizer.defaults
+    )
     if agent.ent_coef_optimizer is not None:
         optimizer = agent.ent_coef_optimizer
         agent.ent_coef_optimizer = type(optimizer)([agent.log_ent_coef], **optimizer.defaults)
+    agent.critic_warmup = critic_warmup
 
 
 def read_run(logdir: str | Path) -> dict[str, Any]:
@@ -307,6 +315,8 @@ def read_run(logdir: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path} is not a feature-SAC run's config")
     known = {f.name for f in fields(FeatureSACConfig)}
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"].items()}
+    if "critic_probe" in values:  # runs saved before finetune_critic named the protocol
+        values.setdefault("finetune_critic", "probe" if values.pop("critic_probe") else "bodies")
     saved["config"] = get_config("default", **{k: v for k, v in values.items() if k in known})
     return saved
 
@@ -329,9 +339,10 @@ def finetune(
     instruction (the task's first, the one given, or the best of ``tune_instruction``).
 
     Actor and temperature train fully; the critics are linear-probed (bodies frozen, output
-    layers trained), as in the paper, unless ``critic_probe=False``. The replay buffer starts
-    empty. ``overrides`` replace config fields (the networks' sizes stay the checkpoint's). The
-    instruction is embedded by the pretraining's language model.
+    layers trained), as in the paper, or what ``finetune_critic`` names
+    (:func:`start_finetuning`), after ``critic_warmup`` critic-only updates. The replay buffer
+    starts empty. ``overrides`` replace config fields (the networks' sizes stay the
+    checkpoint's). The instruction is embedded by the pretraining's language model.
     """
     _check_task(env_id)
     pretrained = Path(pretrained)
@@ -353,7 +364,7 @@ def finetune(
     ) as logdir:  # fmt: skip
         venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
         agent = load_into(new_agent(config, venv, seed, device), pretrained / MODEL_FILE)
-        start_finetuning(agent, config.critic_probe)
+        start_finetuning(agent, config.finetune_critic, config.critic_warmup)
         agent.set_random_seed(seed)
         eval_venv = make_task_venv(
             env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs, instruction=instruction

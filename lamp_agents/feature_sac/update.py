@@ -46,9 +46,20 @@ def critic_values_at(critic: nn.Module, observations: dict, actions: torch.Tenso
 
 
 class FeatureSAC(SAC):
-    """SB3's SAC with :func:`train` doing the same update with less work (module docs)."""
+    """SB3's SAC with :func:`train` doing the same update with less work (module docs).
+
+    ``critic_warmup`` (set by finetuning, PEBBLE's ``reset_update``): that many critic-only
+    updates (steps 2-3 and 5 with the temperature as it is) run before the first full one."""
+
+    critic_warmup: int = 0
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if self.critic_warmup:
+            warmup, self.critic_warmup = self.critic_warmup, 0
+            self._train(warmup, batch_size, critic_only=True)
+        self._train(gradient_steps, batch_size)
+
+    def _train(self, gradient_steps: int, batch_size: int, critic_only: bool = False) -> None:
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -67,7 +78,9 @@ class FeatureSAC(SAC):
             log_prob = log_prob.reshape(-1, 1)
 
             # 1. temperature
-            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+            if self.ent_coef_optimizer is not None and critic_only:
+                ent_coef = torch.exp(self.log_ent_coef.detach())  # type: ignore[union-attr]
+            elif self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
                 ent_coef = torch.exp(self.log_ent_coef.detach())
                 ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach())
                 self.ent_coef_optimizer.zero_grad()
@@ -94,6 +107,9 @@ class FeatureSAC(SAC):
             logs["critic"].append(critic_loss.detach())  # type: ignore[union-attr]
 
             # 4. actor, through the updated critics to the action only
+            if critic_only:
+                self._update_targets(gradient_step, critic_params, target_params)
+                continue
             trainable = [param.requires_grad for param in critic_params]  # a probe freezes some
             for param in critic_params:
                 param.requires_grad_(False)
@@ -107,19 +123,24 @@ class FeatureSAC(SAC):
             logs["actor"].append(actor_loss.detach())
 
             # 5. target critics
-            if gradient_step % self.target_update_interval == 0:
-                with torch.no_grad():
-                    torch._foreach_lerp_(target_params, critic_params, self.tau)
-                    for stats, target_stats in zip(
-                        self.batch_norm_stats, self.batch_norm_stats_target, strict=True
-                    ):
-                        target_stats.copy_(stats)
+            self._update_targets(gradient_step, critic_params, target_params)
 
         self._n_updates += gradient_steps
+        if critic_only:
+            return
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for name, values in logs.items():
             key = name if name == "ent_coef" else f"{name}_loss"
             self.logger.record(f"train/{key}", float(torch.stack(values).mean()))
+
+    def _update_targets(self, step: int, params: list, target_params: list) -> None:
+        if step % self.target_update_interval == 0:
+            with torch.no_grad():
+                torch._foreach_lerp_(target_params, params, self.tau)
+                for stats, target_stats in zip(
+                    self.batch_norm_stats, self.batch_norm_stats_target, strict=True
+                ):
+                    target_stats.copy_(stats)
 
 
 __all__ = ["FeatureSAC", "critic_values_at"]

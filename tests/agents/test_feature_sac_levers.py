@@ -261,3 +261,64 @@ def test_the_package_update_leaves_a_probed_critic_body_frozen():
         torch.equal(q[-1].weight, h)
         for q, h in zip(agent.policy.critic.q_networks, heads, strict=True)
     )
+
+
+def snapshot(module):
+    return {n: p.detach().clone() for n, p in module.named_parameters()}
+
+
+def changed(before, module):
+    return {n for n, p in module.named_parameters() if not torch.equal(before[n], p)}
+
+
+@pytest.mark.parametrize("protocol", ["probe", "bodies", "fresh"])
+def test_each_finetuning_protocol_resets_freezes_and_trains_what_it_says(protocol):
+    config = get_config("tiny", max_episode_steps=20, learning_starts=20)
+    venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
+    agent = train.new_agent(config, venv, seed=0)
+    agent.learn(40)  # the "pretrained" weights
+    critic, actor = agent.policy.critic, agent.policy.actor
+    pretrained_critic, pretrained_actor = snapshot(critic), snapshot(actor)
+    train.start_finetuning(agent, protocol)
+    heads = {f"qf{i}.4.{k}" for i in (0, 1) for k in ("weight", "bias")}
+    reset = changed(pretrained_critic, critic)
+    assert reset == (set(pretrained_critic) if protocol == "fresh" else heads)
+    assert not changed(pretrained_actor, actor)  # the actor is kept
+    assert agent.log_ent_coef.item() == 0.0
+    started = snapshot(critic)
+    agent.train(gradient_steps=3, batch_size=16)
+    trained = changed(started, critic)
+    assert trained == (heads if protocol == "probe" else set(started))
+    assert changed(pretrained_actor, actor) == set(pretrained_actor)
+    frozen = {n for n, p in critic.named_parameters() if not p.requires_grad}
+    assert frozen == (set(started) - heads if protocol == "probe" else set())
+
+
+def test_the_critic_warmup_runs_k_critic_updates_before_the_first_actor_update():
+    config = get_config("tiny", max_episode_steps=20, learning_starts=20)
+    venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
+    agent = train.new_agent(config, venv, seed=0)
+    agent.learn(30)
+    train.start_finetuning(agent, "bodies", critic_warmup=5)
+    order = []
+    for name in ("actor", "critic"):
+        optimizer = getattr(agent.policy, name).optimizer
+        optimizer.register_step_pre_hook(lambda *_, name=name: order.append(name))
+    agent.ent_coef_optimizer.register_step_pre_hook(lambda *_: order.append("temperature"))
+    alpha = agent.log_ent_coef.item()
+    agent.train(gradient_steps=2, batch_size=16)
+    assert order[:5] == ["critic"] * 5
+    assert order[5:] == ["temperature", "critic", "actor"] * 2
+    assert agent._n_updates == 30 - 20 + 5 + 2 and alpha == 0.0
+    order.clear()
+    agent.train(gradient_steps=1, batch_size=16)  # the warm-up runs once
+    assert order == ["temperature", "critic", "actor"]
+
+
+@pytest.mark.parametrize(("probe", "protocol"), [(True, "probe"), (False, "bodies")])
+def test_runs_saved_with_critic_probe_read_as_the_protocol_it_meant(tmp_path, probe, protocol):
+    import json
+
+    saved = {"agent": "feature-sac", "kind": "pretrain", "config": {"critic_probe": probe}}
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    assert train.read_run(tmp_path)["config"].finetune_critic == protocol
