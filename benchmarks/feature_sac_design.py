@@ -26,6 +26,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import lamp_envs  # noqa: F401
 from lamp_agents.feature_sac.config import get_config
+from lamp_agents.feature_sac.policy import FeatureSACPolicy
 from lamp_rewards import load_reward_model
 from lamp_rewards.models.builtin import FrameEncoder
 
@@ -84,7 +85,7 @@ class FeatureEnv(gym.Env):
 
 
 def update_ms(space: spaces.Dict, **kwargs) -> float:
-    agent = SAC("MultiInputPolicy", DummyVecEnv([lambda: FeatureEnv(space)]),
+    agent = SAC(FeatureSACPolicy, DummyVecEnv([lambda: FeatureEnv(space)]),
                 learning_starts=0, batch_size=256, buffer_size=2_000, **kwargs)  # fmt: skip
     agent.learn(300)
     start = time.perf_counter()

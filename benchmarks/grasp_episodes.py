@@ -1,0 +1,93 @@
+"""What a trained feature-SAC agent does in its greedy episodes of a grasp task: for each
+held-out layout, the steps it holds the item, how high it lifts it, how high the tip goes and
+how often the gripper command flips; with a figure of the first episodes over time.
+
+    python benchmarks/grasp_episodes.py RUN_LOGDIR [--episodes 10] [--figure out.png]
+
+The item's height and grasp state are read from the simulator to describe the episodes; the
+agent sees only its usual observations. Layouts are the evaluation's (the first ``--episodes``
+of the 20 every curve is measured on).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lamp_agents.feature_sac import train
+from lamp_agents.sb3.evaluation import EVAL_SEED_BASE
+from lamp_agents.sb3.safe_load import load_into
+
+
+def episode(agent, venv, seed: int) -> dict[str, np.ndarray]:
+    """One greedy episode on layout ``seed``: per agent step, grasped, lift, tip z, gripper."""
+    env = venv.envs[0]
+    task = env.unwrapped.task
+    venv.seed(seed)
+    obs = venv.reset()
+    trace: dict[str, list] = {"grasped": [], "lift": [], "tip_z": [], "open": [], "reward": []}
+    done = False
+    while not done:
+        action, _ = agent.predict(obs, deterministic=True)
+        obs, reward, dones, infos = venv.step(action)
+        done = bool(dones[0])
+        trace["grasped"].append(float(task.grasped(task.item)))
+        trace["lift"].append(task.lifted())
+        trace["tip_z"].append(float(task.tip()[2]))
+        trace["open"].append(float(action[0][3] > 0))
+        trace["reward"].append(float(reward[0]))
+    trace["success"] = [float(infos[0].get("is_success", False))]
+    return {k: np.asarray(v) for k, v in trace.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("logdir", type=Path)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--figure", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    saved = train.read_run(args.logdir)
+    config = saved["config"]
+    models = train.Models(config, saved["reward_model"], saved["reward_checkpoint"])
+    venv = train.make_task_venv(saved["env_id"], config, models, EVAL_SEED_BASE, n_envs=1,
+                                instruction=saved.get("instruction"))  # fmt: skip
+    agent = load_into(train.new_agent(config, venv, 0), args.logdir / train.MODEL_FILE)
+    traces = [episode(agent, venv, EVAL_SEED_BASE + i) for i in range(args.episodes)]
+    print(f"{args.logdir} ({saved['env_id']}), {args.episodes} greedy episodes on held-out layouts")
+    print("layout  success  steps held  first grasp  max lift (cm)  max tip z (m)  gripper flips"
+          "  return")  # fmt: skip
+    for i, t in enumerate(traces):
+        held = np.flatnonzero(t["grasped"])
+        first = str(held[0]) if len(held) else "-"
+        flips = int(np.abs(np.diff(t["open"])).sum())
+        print(f"{i:6d}  {t['success'][0]:7.0f}  {len(held):10d}  {first:>11s}  "
+              f"{100 * t['lift'].max():13.1f}  {t['tip_z'].max():13.3f}  {flips:13d}  "
+              f"{t['reward'].sum():6.1f}")  # fmt: skip
+    if args.figure:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        for i, t in enumerate(traces[:4]):
+            axes[0].plot(100 * t["lift"], label=f"layout {i}")
+            axes[1].plot(t["grasped"] + 0.02 * i)
+            axes[2].plot(t["open"] + 0.02 * i)
+        axes[0].set_ylabel("item lift (cm)")
+        axes[1].set_ylabel("grasped")
+        axes[2].set_ylabel("gripper open")
+        axes[2].set_xlabel("agent step")
+        axes[0].legend(fontsize="small")
+        fig.suptitle(f"{saved['env_id']}: greedy episodes of {args.logdir.name}", fontsize=10)
+        fig.tight_layout()
+        fig.savefig(args.figure, dpi=100)
+        print(f"figure: {args.figure}")
+
+
+if __name__ == "__main__":
+    main()

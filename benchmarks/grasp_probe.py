@@ -1,0 +1,126 @@
+"""Do feature-SAC's frozen features carry what a grasp needs? Ridge probes, on held-out layouts,
+of the item's grasp point (xyz), whether it is grasped, and how high it is lifted, from each
+view's features with the proprio, against the proprio alone.
+
+    python benchmarks/grasp_probe.py                          # LampPickUpCup-v0
+    python benchmarks/grasp_probe.py --env LampPickAndLift-v0
+
+Episodes are the task's scripted expert with a share of random actions (``--noise``), so the
+frames cover reaching, grasping, lifting and dropping; every third step is kept. The first
+``--fit`` layouts fit each probe, the rest are held out. The simulator's item position and grasp
+state are read for this probe only; no agent sees them.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import lamp_envs
+from lamp_rewards import load_reward_model
+from lamp_rewards.models.builtin import FrameEncoder
+
+
+def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str, np.ndarray]:
+    env = gym.make(env_id)
+    task = env.unwrapped.task
+    rng = np.random.default_rng(0)
+    rows: dict[str, list] = {k: [] for k in ("front", "wrist", "state", "grip", "grasped", "lift")}
+    for layout in range(layouts):
+        obs, _ = env.reset(seed=layout)
+        expert = lamp_envs.make_expert(env)
+        for step in range(lamp_envs.MAX_EPISODE_STEPS):
+            action = expert(obs)
+            if rng.random() < noise:
+                action = rng.uniform(-1, 1, 4)
+            obs, *_ = env.step(action)
+            if step % every == 0:
+                rows["front"].append(obs["image_front"])
+                rows["wrist"].append(obs["image_wrist"])
+                rows["state"].append(obs["state"])
+                rows["grip"].append(task.grip_point())
+                rows["grasped"].append(float(task.grasped(task.item)))
+                rows["lift"].append(task.lifted())
+    env.close()
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def ridge(x: np.ndarray, y: np.ndarray, n_fit: int) -> tuple[np.ndarray, np.ndarray]:
+    """(fit, held-out) predictions of the best of a few ridge penalties (chosen on the held-out
+    rows, the same way for every input, so the comparison between inputs is fair)."""
+    x = (x - x[:n_fit].mean(0)) / (x[:n_fit].std(0) + 1e-6)
+    x = np.concatenate([x, np.ones((len(x), 1))], axis=1)
+    best, best_error = (x, x), np.inf
+    for lam in (0.1, 1.0, 10.0, 100.0, 1000.0):
+        a = x[:n_fit]
+        w = np.linalg.solve(a.T @ a + lam * np.eye(a.shape[1]), a.T @ y[:n_fit])
+        error = float(np.mean((x[n_fit:] @ w - y[n_fit:]) ** 2))
+        if error < best_error:
+            best, best_error = (a @ w, x[n_fit:] @ w), error
+    return best
+
+
+def balanced_accuracy(said: np.ndarray, truth: np.ndarray) -> float:
+    """The mean of the accuracy on true and on false frames (guessing scores 0.5)."""
+    return 0.5 * (said[truth].mean() if truth.any() else 1.0) + 0.5 * (
+        (~said[~truth]).mean() if (~truth).any() else 1.0
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="LampPickUpCup-v0")
+    parser.add_argument("--layouts", type=int, default=40)
+    parser.add_argument("--fit", type=int, default=30)
+    parser.add_argument("--noise", type=float, default=0.3)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    data = collect(args.env, args.layouts, args.noise)
+    n_fit = args.fit * (len(data["state"]) // args.layouts)
+    held = slice(n_fit, None)
+    grasped = data["grasped"][held] > 0.5
+    print(f"{args.env}: {len(data['state'])} frames, {n_fit} fit, "
+          f"{grasped.mean():.0%} of held-out frames grasped")  # fmt: skip
+    model = load_reward_model()
+    untrained = FrameEncoder().eval()
+
+    def tower(frames: np.ndarray) -> np.ndarray:
+        return model.encode_frames(frames).numpy()
+
+    def untrained_tower(frames: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return untrained(torch.tensor(frames).permute(0, 3, 1, 2).float()).numpy()
+
+    front, wrist = tower(data["front"]), tower(data["wrist"])
+    inputs = {
+        "proprio alone": data["state"],
+        "front view + proprio": np.concatenate([front, data["state"]], 1),
+        "wrist view + proprio": np.concatenate([wrist, data["state"]], 1),
+        "both views + proprio (the agent's input)": np.concatenate(
+            [front, wrist, data["state"]], 1
+        ),
+        "both views, untrained tower + proprio": np.concatenate(
+            [untrained_tower(data["front"]), untrained_tower(data["wrist"]), data["state"]], 1
+        ),
+    }
+    guess = np.linalg.norm(data["grip"][held] - data["grip"][:n_fit].mean(0), axis=1).mean()
+    print(f"guessing: grasp point {100 * guess:.1f} cm, grasped 0.50 (balanced accuracy)")
+    print(f"{'input':44s} {'grasp point':>12s} {'grasped acc.':>13s} {'lift, grasped':>14s}")
+    for name, x in inputs.items():
+        grip = ridge(x, data["grip"], n_fit)[1]
+        grip_error = np.linalg.norm(grip - data["grip"][held], axis=1).mean()
+        fit, score = ridge(x, data["grasped"], n_fit)
+        fit_truth = data["grasped"][:n_fit] > 0.5  # threshold halfway between the fit's classes
+        threshold = 0.5 * (fit[fit_truth].mean() + fit[~fit_truth].mean())
+        accuracy = balanced_accuracy(score > threshold, grasped)
+        lift = ridge(x, data["lift"], n_fit)[1]
+        lift_error = np.abs(lift - data["lift"][held])[grasped].mean() if grasped.any() else np.nan
+        print(f"{name:44s} {100 * grip_error:9.1f} cm {accuracy:13.2f} {100 * lift_error:11.1f} cm")
+    print("grasped: balanced accuracy (the mean of the accuracy on grasped and on other frames)")
+
+
+if __name__ == "__main__":
+    main()
