@@ -21,7 +21,7 @@ from typing import Any
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.experiment.driver import BACKENDS
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
-from lamp_agents.locks import LogdirInUse
+from lamp_agents.locks import LogdirInUse, check_run_logdir
 from lamp_envs import PRETRAIN_ENV_ID
 from lamp_rewards import DEFAULT_PROMPT_STYLE, PROMPT_STYLES
 
@@ -179,6 +179,7 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
         chosen, args.agent = args.agent, args.agent or DEFAULT_AGENT
         module = importlib.import_module(AGENTS[args.agent])
         try:
+            check_run_logdir(args.logdir, args.agent)
             return getattr(module, name)(args)
         except ValueError as error:
             parser.error(str(error) + ("" if chosen else _other_agent_hint(args)))

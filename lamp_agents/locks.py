@@ -5,6 +5,7 @@ and doubling every metrics row (the lock dies with its process, kill -9 included
 from __future__ import annotations
 
 import fcntl
+import json
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,12 +30,51 @@ def lock(file: IO[str], mode: int, waiting: str | None = None) -> None:
         fcntl.flock(file, mode)
 
 
+# Files only one agent's run leaves in its logdir (a feature-SAC run's config.json names it).
+RUN_FILES = (("mwm", ("checkpoint.pt", "metrics.csv")), ("feature-sac", ("model.zip",)))
+
+
+def logdir_kind(logdir: str | Path) -> str | None:
+    """What a folder holds: ``"experiment"``, an agent's run (``"feature-sac"``, ``"mwm"``), or
+    ``None`` (nothing of lamp's)."""
+    from lamp_agents.experiment.storage import is_experiment_logdir  # it imports this module
+
+    logdir = Path(logdir)
+    if is_experiment_logdir(logdir):
+        return "experiment"
+    for agent, names in RUN_FILES:
+        if any((logdir / name).exists() for name in names):
+            return agent
+    try:
+        saved = json.loads((logdir / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return saved.get("agent") if isinstance(saved, dict) else None
+
+
+def check_run_logdir(logdir: str | Path, agent: str | None = None) -> None:
+    """A ValueError if ``logdir`` is an experiment's, or (given ``agent``) another agent's run's:
+    a run there would overwrite or mix with its files."""
+    kind = logdir_kind(logdir)
+    if kind == "experiment":
+        raise ValueError(
+            f"{logdir} is a lamp experiment's logdir (its runs have their own folders in it): "
+            "give this run another --logdir"
+        )
+    if agent is not None and kind not in (None, agent):
+        raise ValueError(
+            f"{logdir} holds a {kind} agent's run: give this {agent} run another --logdir"
+        )
+
+
 @contextmanager
 def hold_logdir(logdir: str | Path) -> Iterator[Path]:
-    """Create ``logdir`` and hold it exclusively, or raise :class:`LogdirInUse`."""
+    """Create ``logdir`` and hold it exclusively, or raise :class:`LogdirInUse` (or a
+    ValueError where it is an experiment's logdir, :func:`check_run_logdir`)."""
     logdir = Path(logdir)
     if logdir.exists() and not logdir.is_dir():
         raise NotADirectoryError(f"logdir {logdir} is a file, not a folder")
+    check_run_logdir(logdir)
     logdir.mkdir(parents=True, exist_ok=True)
     with open(logdir / LOCK_FILE, "a") as file:
         try:
@@ -46,4 +86,4 @@ def hold_logdir(logdir: str | Path) -> Iterator[Path]:
         yield logdir
 
 
-__all__ = ["LOCK_FILE", "LogdirInUse", "hold_logdir", "lock"]
+__all__ = ["LOCK_FILE", "LogdirInUse", "check_run_logdir", "hold_logdir", "lock", "logdir_kind"]

@@ -35,7 +35,7 @@ from lamp_agents.experiment.stats import (
     score_matrices,
     summary_table,
 )
-from lamp_agents.experiment.storage import DONE_FILE, RESULTS_FILE, read_rows
+from lamp_agents.experiment.storage import is_experiment_logdir, read_rows
 
 TABLE_FILE = "final_success.md"
 
@@ -201,11 +201,6 @@ def plot_statistics(logdir: Path, curves: Curves, reps: int = BOOTSTRAP_REPS) ->
     return paths
 
 
-def is_experiment_logdir(path: str | Path) -> bool:
-    """Whether ``path`` is a ``lamp experiment`` logdir (its results table or grid config)."""
-    return (Path(path) / RESULTS_FILE).is_file() or (Path(path) / DONE_FILE).is_file()
-
-
 def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Path]]:
     """Summary, table and every figure of a logdir; returns the table and the files written."""
     from lamp_agents.experiment.stats import SUMMARY_FILE, summarize
@@ -236,6 +231,8 @@ def read_run_curves(logdir: str | Path) -> tuple[dict[str, np.ndarray], dict[str
         path = names[0]
     elif not path.is_file():
         raise FileNotFoundError(f"{path} holds no run's curves (no curve.csv or metrics.csv)")
+    elif path.suffix != ".csv":
+        raise ValueError(f"{path} is a file, not a run's folder or its curve.csv / metrics.csv")
     rows = read_rows(path)
     if rows and "kind" in rows[0]:
         return _columns(r for r in rows if r["kind"] == "episode"), _columns(

@@ -43,6 +43,7 @@ from lamp_agents.experiment.storage import (
     read_rows,
     record_run,
 )
+from lamp_agents.locks import logdir_kind
 from lamp_rewards import DEFAULT_PROMPT_STYLE, MODEL_LOADERS
 
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended
@@ -243,6 +244,11 @@ def run_experiment(
     logdir = default_logdir(config.name) if logdir is None else Path(logdir)
     if logdir.exists() and not logdir.is_dir():
         raise ValueError(f"logdir {logdir} is a file, not a folder")
+    kind = logdir_kind(logdir)
+    if kind not in (None, "experiment"):
+        raise ValueError(
+            f"{logdir} holds a {kind} agent's run, not an experiment: pass another --logdir"
+        )
     logdir.mkdir(parents=True, exist_ok=True)
     settings = {  # what runs sharing a logdir agree on (its grid may grow)
         **{k: v for k, v in asdict(config).items() if k not in ("tasks", "seeds", "arms")},

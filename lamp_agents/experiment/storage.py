@@ -102,6 +102,12 @@ def _rewrite_results(logdir: Path, keep: Callable[[dict[str, str]], bool]) -> in
     return len(rows) - len(kept)
 
 
+def is_experiment_logdir(path: str | Path) -> bool:
+    """Whether ``path`` is a ``lamp experiment`` logdir (begun: its driver's lock; or its runs'
+    tables)."""
+    return any((Path(path) / name).is_file() for name in (DRIVER_LOCK, RESULTS_FILE, DONE_FILE))
+
+
 def claim_config(logdir: Path, settings: dict[str, Any]) -> None:
     """Record ``settings`` in ``config.json``, or raise a ValueError naming what differs from
     the settings its runs were made with (their curves would be mixed)."""
