@@ -36,7 +36,7 @@ from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.mae import MaskedAutoencoder
 from lamp_agents.mwm.world_model import RSSM, State, WorldModel
 from lamp_agents.nets import Optimizer, StreamNorm, chunk_slices, chunked, frozen
-from lamp_rewards import bf16_pays
+from lamp_rewards import RewardModel, bf16_pays, load_reward_model
 
 PolicyState = tuple[State, torch.Tensor] | None  # (RSSM state, previous action) of one env
 
@@ -59,11 +59,18 @@ class MWMAgent(nn.Module):
         self.proprio_dim, self.lang_dim = _check_spaces(config, observation_space, action_space)
         self.action_dim = action_space.shape[0]
         c = config
-        self.mae = build_mae(c, state_dim=self.proprio_dim + self.lang_dim)
-        num_tokens = len(c.camera_keys) * (c.image_size // c.mae_patch_size) ** 2 + 1
-        self.world_model = WorldModel(
-            num_tokens, c.mae_embed_dim, self.action_dim, self.proprio_dim, c
-        )
+        self.mae: MaskedAutoencoder | None = None
+        self.frame_encoder: RewardModel | None = None
+        if c.encoder == "mae":
+            self.mae = build_mae(c, state_dim=self.proprio_dim + self.lang_dim)
+            num_tokens = len(c.camera_keys) * (c.image_size // c.mae_patch_size) ** 2 + 1
+            token_dim = c.mae_embed_dim
+        else:  # frozen, loaded, never trained nor checkpointed: one token per view
+            self.frame_encoder = load_reward_model(c.encoder, c.encoder_checkpoint, device)
+            probe = np.zeros((1, c.image_size, c.image_size, 3), np.uint8)
+            num_tokens = len(c.camera_keys)
+            token_dim = int(self.frame_encoder.encode_frames(probe).shape[-1])
+        self.world_model = WorldModel(num_tokens, token_dim, self.action_dim, self.proprio_dim, c)
         self.actor_critic = ActorCritic(self.action_dim, c, self.lang_dim)
         self.explorer: Plan2Explore | RND | None = None
         if c.exploration == "p2e":
@@ -85,7 +92,9 @@ class MWMAgent(nn.Module):
         self.to(self.device)
         if c.compile:
             self._compile()
-        self.mae_opt = Optimizer(self.mae.parameters(), c.mae_optimizer, "mae")
+        self.mae_opt = (
+            None if self.mae is None else Optimizer(self.mae.parameters(), c.mae_optimizer, "mae")
+        )
         self.model_opt = Optimizer(self.world_model.parameters(), c.model_optimizer, "model")
         self.train_steps = 0
 
@@ -93,8 +102,14 @@ class MWMAgent(nn.Module):
         """``torch.compile`` the networks the update spends its time in, in place (so
         checkpoint keys do not change). Worth it on a GPU; on a CPU the first update then
         takes minutes."""
-        modules = [self.mae, self.world_model.encoder, self.world_model.decoder,
-                   self.actor_critic.actor.net, self.actor_critic.critic]
+        modules = [
+            self.world_model.encoder,
+            self.world_model.decoder,
+            self.actor_critic.actor.net,
+            self.actor_critic.critic,
+        ]
+        if self.mae is not None:
+            modules.append(self.mae)
         if self.explorer is not None:
             modules.append(self.explorer)
         for module in modules:
@@ -103,24 +118,31 @@ class MWMAgent(nn.Module):
     # --- what checkpoints hold ---------------------------------------------------------------
 
     def parts(self) -> dict[str, nn.Module]:
-        """The named parts a checkpoint stores (the explorer only when there is one)."""
+        """The named parts a checkpoint stores (the MAE and the explorer where they exist)."""
         parts: dict[str, nn.Module] = {
-            "mae": self.mae,
             "world_model": self.world_model,
             "actor_critic": self.actor_critic,
         }
+        if self.mae is not None:
+            parts["mae"] = self.mae
         if self.explorer is not None:
             parts["explorer"] = self.explorer
         return parts
 
     def optimizers(self) -> dict[str, Optimizer]:
         """The optimizers a checkpoint stores (the explorer keeps its own in its state_dict)."""
-        return {
-            "mae": self.mae_opt,
+        optimizers = {
             "model": self.model_opt,
             "actor": self.actor_critic.actor_opt,
             "critic": self.actor_critic.critic_opt,
         }
+        if self.mae_opt is not None:
+            optimizers["mae"] = self.mae_opt
+        return optimizers
+
+    def model_parts(self) -> list[str]:
+        """The parts a finetuning or a diagnosis loads from a pretraining: all but exploration."""
+        return [name for name in self.parts() if name != "explorer"]
 
     # --- finetuning ----------------------------------------------------------------------
 
@@ -184,8 +206,13 @@ class MWMAgent(nn.Module):
         return reward
 
     def tokens(self, images: torch.Tensor, mae_state: torch.Tensor) -> torch.Tensor:
-        """The frozen MAE's tokens of ``[..., V, H, W, 3]`` frames (the WM's input and target)."""
+        """The world model's input and target for ``[..., V, H, W, 3]`` frames: the frozen MAE's
+        tokens, or the frozen frame tower's features of each view (``[..., V, F]``)."""
         lead = images.shape[:-4]
+        if self.frame_encoder is not None:
+            frames = images.flatten(0, -4).cpu().numpy()
+            features = self.frame_encoder.encode_frames(frames).to(self.device)
+            return features.unflatten(0, images.shape[:-3])
         frames, state = images.flatten(0, len(lead) - 1), mae_state.flatten(0, -2)
         with torch.no_grad(), self.autocast():
             tokens = chunked(self.mae.features, frames, state, chunk=self.config.frame_chunk)
@@ -197,6 +224,8 @@ class MWMAgent(nn.Module):
         """One MAE step on a ``[B, T]`` batch (frames flattened), its gradient accumulated over
         micro-batches of ``frame_chunk`` frames (the same gradient: the loss is a mean over
         frames that each count alike)."""
+        if self.mae is None or self.mae_opt is None:
+            raise RuntimeError(f"encoder={self.config.encoder!r}: this agent has no MAE to train")
         data = self.to_torch(batch)
         images, state = data["images"].flatten(0, 1), data["mae_state"].flatten(0, 1)
         reward = data[self.reward_key].float().flatten()

@@ -35,6 +35,10 @@ class MWMConfig(SideBySideEvaluation):
     camera_keys: tuple[str, ...] = ("image_front", "image_wrist")
     state_key: str = "state"
     lang_key: str = "lang_embedding"
+    # --- representation: "mae" (the paper's, trained on the replay) or a lamp_rewards model
+    # name (e.g. "builtin") whose frozen frame tower gives one token per view; then no MAE exists
+    encoder: str = "mae"
+    encoder_checkpoint: str | None = None
     # --- MAE (Table "MAE Hyperparameters") --------------------------------------------------
     mae_patch_size: int = 16
     mae_embed_dim: int = 256
@@ -145,9 +149,7 @@ class MWMConfig(SideBySideEvaluation):
                 raise ValueError(f"{dim} {getattr(self, dim)} is not a multiple of {heads} "
                                  f"{getattr(self, heads)}")  # fmt: skip
         if self.exploration not in EXPLORATIONS:
-            raise ValueError(
-                f"exploration must be one of {EXPLORATIONS}, got {self.exploration!r}"
-            )
+            raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {self.exploration!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.actor_grad not in ("dynamics", "reinforce", "both"):
@@ -156,6 +158,13 @@ class MWMConfig(SideBySideEvaluation):
             raise ValueError(
                 "p2e_norm_momentum must be the paper's 1.0 (a fixed scale) when imag_chunk is set:"
                 " a running normaliser would update once per chunk; set imag_chunk=0"
+            )
+        from lamp_rewards import MODEL_LOADERS
+
+        if self.encoder != "mae" and self.encoder not in MODEL_LOADERS:
+            raise ValueError(
+                f"encoder must be 'mae' or a reward model of {sorted(MODEL_LOADERS)}, "
+                f"got {self.encoder!r}"
             )
         if self.rnd_image_key not in self.camera_keys:
             raise ValueError(f"rnd_image_key {self.rnd_image_key!r} is not in {self.camera_keys}")
@@ -213,6 +222,40 @@ PRESETS: dict[str, MWMConfig] = {
         batch=16,
         length=16,
         frame_chunk=0,  # its batches are small: chunks would only add overhead
+        imag_chunk=0,
+        checkpoint_every=2_000,
+        eval_every=3_000,
+        eval_episodes=2,
+        log_every=500,
+    ),
+    # "small" on the frozen built-in frame tower instead of the MAE (one 128-d token per view):
+    # no MAE update, so the world model gets four times the updates (one every 5 env steps on
+    # 32 x 16 sequences).
+    "small-features": MWMConfig(
+        name="small-features",
+        image_size=64,
+        encoder="builtin",
+        wm_vit_embed_dim=64,
+        wm_vit_depth=1,
+        wm_vit_decoder_depth=1,
+        wm_token_readout=32,
+        rssm_hidden=256,
+        rssm_deter=256,
+        rssm_stoch=16,
+        rssm_discrete=16,
+        head_layers=(256, 256),
+        actor_layers=(256, 256),
+        critic_layers=(256, 256),
+        p2e_members=10,
+        p2e_layers=(256, 256),
+        rnd_embedding_dim=128,
+        rnd_hidden_dim=128,
+        rnd_optimizer=_SMALL_OPT,
+        prefill=600,
+        train_every=5,
+        batch=32,
+        length=16,
+        frame_chunk=0,
         imag_chunk=0,
         checkpoint_every=2_000,
         eval_every=3_000,

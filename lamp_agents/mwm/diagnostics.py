@@ -312,7 +312,7 @@ def diagnose(
     action_dim = recorded[0]["action"].shape[-1]
     agent = MWMAgent(config, *lamp_spaces(config, lang_dim, proprio_dim, action_dim),
                      "reward", device)  # fmt: skip
-    load_into(agent, state, parts=["mae", "world_model", "actor_critic"], optimizers=False)
+    load_into(agent, state, parts=agent.model_parts(), optimizers=False)
     agent.eval()
     replay = logdir / "replay"
     recent = recent_episodes(replay, max(PROBE_EPISODES, episodes))

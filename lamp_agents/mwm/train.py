@@ -214,9 +214,10 @@ def train(
 
 
 def _update(agent: MWMAgent, replay: Replay) -> dict[str, float]:
-    """One MAE step and one world-model / exploration / actor-critic step (if data allows)."""
+    """One MAE step (where the agent has one) and one world-model / exploration /
+    actor-critic step."""
     c = agent.config
-    metrics = agent.train_mae(replay.sample(c.mae_batch, c.mae_length))
+    metrics = {} if agent.mae is None else agent.train_mae(replay.sample(c.mae_batch, c.mae_length))
     return metrics | agent.train_step(replay.sample(c.batch, c.length))
 
 
@@ -417,7 +418,7 @@ def finetune(
         agent = MWMAgent(config, probe_env.observation_space, probe_env.action_space, "reward",
                          device)
         probe_env.close()
-        load_into(agent, state, parts=["mae", "world_model", "actor_critic"], optimizers=False)
+        load_into(agent, state, parts=agent.model_parts(), optimizers=False)
         agent.start_finetuning()
         if resumed is not None:
             instruction = resumed["instruction"]
