@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lamp_agents.cli import main
+from tests.deadlines import deadline, seconds
 
 TASK = "LampReachTarget-v0"
 FEW_REPS = ["--bootstrap-reps", "100"]  # coarse intervals, in a second instead of ten
@@ -70,10 +71,10 @@ def alive(pid: int) -> bool:
 def launch_until_a_run_is_done(command: list[str], logdir: Path, timeout: float):
     """Start ``command`` and return its still running process once a run is marked done."""
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + timeout
+    limit = deadline(timeout)
     while not rows(logdir / "runs_done.csv"):
         assert process.poll() is None, "the experiment ended before its first run was recorded"
-        assert time.monotonic() < deadline, "no run finished in time"
+        assert time.monotonic() < limit, "no run finished in time"
         time.sleep(0.05)
     return process
 
@@ -103,8 +104,8 @@ def kill_then_rerun(
     first.wait()
     done, results = rows(logdir / "runs_done.csv"), rows(logdir / "results.csv")
     models = {path: path.stat().st_mtime_ns for path in (logdir / "runs").glob("*/model.zip")}
-    deadline = time.monotonic() + 5
-    while any(map(alive, workers)) and time.monotonic() < deadline:
+    limit = deadline(5)
+    while any(map(alive, workers)) and time.monotonic() < limit:
         time.sleep(0.1)
     orphans = set(filter(alive, workers))
     if rerun_here:
@@ -112,6 +113,6 @@ def kill_then_rerun(
         with contextlib.redirect_stdout(io.StringIO()) as out:
             run_cli(logdir)
         return Killed(logdir, done, results, models, orphans, out.getvalue())
-    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=seconds(300))
     assert rerun.returncode == 0, rerun.stderr[-2000:]
     return Killed(logdir, done, results, models, orphans, rerun.stdout)

@@ -19,6 +19,7 @@ from lamp_agents.feature_sac import train
 from lamp_agents.feature_sac.config import get_config
 from lamp_agents.feature_sac.features import FEATURES_KEY, FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+from tests.deadlines import deadline
 
 warnings.filterwarnings("ignore", category=UserWarning)
 TINY = get_config("tiny", max_episode_steps=20)
@@ -249,9 +250,9 @@ def test_a_second_process_on_a_logdir_is_refused(tmp_path, capsys):
                "--steps", "100000", "--logdir", str(logdir), "--no-progress"]  # fmt: skip
     first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 60
+        limit = deadline(60)
         while not (logdir / "config.json").exists():
-            assert first.poll() is None and time.monotonic() < deadline
+            assert first.poll() is None and time.monotonic() < limit
             time.sleep(0.1)
         saved = (logdir / "config.json").read_text()
         with pytest.raises(SystemExit) as exit_info:

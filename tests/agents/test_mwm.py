@@ -25,6 +25,7 @@ from lamp_agents.plots import moving_average
 from lamp_agents.replay import Replay
 from lamp_envs import instructions
 from lamp_rewards import load_reward_model
+from tests.deadlines import deadline
 
 TINY = get_config("tiny")
 EPISODE = 12  # env steps per episode in the loop tests
@@ -414,10 +415,10 @@ def test_a_running_pretraining_locks_its_logdir_and_a_killed_one_resumes(tmp_pat
                *_cli("pretrain", "--steps", str(steps), "--logdir", str(logdir))]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 120
+    limit = deadline(120)
     refused = False
     # kill once a checkpoint and some more episodes exist (mid-way through the run)
-    while time.time() < deadline and proc.poll() is None:
+    while time.monotonic() < limit and proc.poll() is None:
         saved = sorted((logdir / "replay").glob("*.npz")) if (logdir / "replay").exists() else []
         if not refused and (logdir / ".lock").exists() and saved:
             with pytest.raises(SystemExit) as exit_info:

@@ -17,6 +17,7 @@ from tests.agents.grid_helpers import (
     kill_then_rerun,
     rows,
 )
+from tests.deadlines import deadline, seconds
 
 pytest.importorskip("ray")
 pytestmark = pytest.mark.xdist_group("ray_grid")  # one worker builds the module's grid
@@ -104,17 +105,17 @@ def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
     try:
         # Both nodes busy (the scratch run and the lamp pretraining have begun, neither has
         # ended): removing one kills a unit, which Ray must run again on the other.
-        deadline = time.monotonic() + 300
+        limit = deadline(300)
 
         def started() -> list:
             return [p for p in logdir.glob("*/*/" + STEPS_FILE) if p.read_text() not in ("", "0")]
 
         while len(started()) < 2 and driver.is_alive():
-            assert time.monotonic() < deadline, "the units never started"
+            assert time.monotonic() < limit, "the units never started"
             time.sleep(0.2)
         assert not (logdir / "runs_done.csv").exists() and not list(logdir.glob("pretrain/*/DONE"))
         cluster.remove_node(doomed)  # it held one of the two running units (1 CPU each)
-        driver.join(timeout=600)
+        driver.join(timeout=seconds(600))
         assert not driver.is_alive() and not errors, errors
         assert_one_curve_per_run(logdir)
     finally:
