@@ -6,9 +6,11 @@
     python benchmarks/agent_speed.py --device cuda --compile   # also the torch.compile'd path
 
 A full update is what the loop does every ``train_every`` env steps: one MAE step on
-``mae_batch x mae_length`` frames, then world model + Plan2Explore + imagination + actor-critic on
-``batch x length`` sequences (random data of the env's shapes: the cost does not depend on the
-values). Two paths are timed in the same run, on the same weights' shapes:
+``mae_batch x mae_length`` frames (none with ``encoder`` other than ``mae``, as in the
+``small-features`` preset, whose world model sees the frozen frame tower's features), then
+world model + Plan2Explore + imagination + actor-critic on ``batch x length`` sequences (random
+data of the env's shapes: the cost does not depend on the values). Two paths are timed in the
+same run, on the same weights' shapes:
 
 - straightforward: fp32, the Plan2Explore ensemble as a Python loop over its members, every
   batch in one piece;
@@ -88,7 +90,8 @@ def seconds_per_update(config: MWMConfig, device: str, repeats: int) -> tuple[fl
     for _ in range(repeats + 1):
         synchronize(device)
         start = time.perf_counter()
-        agent.train_mae(mae_batch)
+        if agent.mae is not None:
+            agent.train_mae(mae_batch)
         agent.train_step(batch)
         synchronize(device)
         times.append(time.perf_counter() - start)
@@ -102,7 +105,8 @@ def update_gflop(config: MWMConfig, device: str) -> float:
     agent, mae_batch, batch = agent_and_batches(config, device)
     counter = FlopCounterMode(display=False)
     with counter:
-        agent.train_mae(mae_batch)
+        if agent.mae is not None:
+            agent.train_mae(mae_batch)
         agent.train_step(batch)
     return counter.get_total_flops() / 1e9
 
@@ -172,7 +176,7 @@ def peak_memory_mib(steps: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--presets", nargs="+", default=["paper", "small"])
+    parser.add_argument("--presets", nargs="+", default=["paper", "small", "small-features"])
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
@@ -204,7 +208,8 @@ def main() -> None:
         floor = gflop / peak
         print(
             f"{name:>6}: {gflop:.1f} GFLOP/update; at the matmul peak >= {floor:.2f} "
-            f"s/update, so no same-computation path beats {t_naive / floor:.1f}x"
+            f"s/update, so no same-computation path beats {t_naive / floor:.1f}x; the package "
+            f"path runs at {floor / t_fast:.0%} of the peak"
         )
         if args.compile:
             compiled = get_config(name, vectorized_ensemble=True, compile=True)

@@ -1,6 +1,6 @@
 """Do feature-SAC's frozen features carry what a grasp needs? Ridge probes, on held-out layouts,
-of the item's grasp point (xyz), whether it is grasped, and how high it is lifted, from each
-view's features with the proprio, against the proprio alone.
+of the item's position (xyz of its body frame), whether it is grasped, and how high it is
+lifted, from each view's features with the proprio, against the proprio alone.
 
     python benchmarks/grasp_probe.py                          # LampPickUpCup-v0
     python benchmarks/grasp_probe.py --env LampPickAndLift-v0
@@ -27,10 +27,12 @@ from lamp_rewards.models.builtin import FrameEncoder
 def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str, np.ndarray]:
     env = gym.make(env_id)
     task = env.unwrapped.task
+    item = task.item if hasattr(task, "item") else task.block  # the body to grasp
     rng = np.random.default_rng(0)
     rows: dict[str, list] = {k: [] for k in ("front", "wrist", "state", "grip", "grasped", "lift")}
     for layout in range(layouts):
         obs, _ = env.reset(seed=layout)
+        rest = task.sim.position(item)[2]
         expert = lamp_envs.make_expert(env)
         for step in range(lamp_envs.MAX_EPISODE_STEPS):
             action = expert(obs)
@@ -41,9 +43,10 @@ def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str
                 rows["front"].append(obs["image_front"])
                 rows["wrist"].append(obs["image_wrist"])
                 rows["state"].append(obs["state"])
-                rows["grip"].append(task.grip_point())
-                rows["grasped"].append(float(task.grasped(task.item)))
-                rows["lift"].append(task.lifted())
+                position = task.sim.position(item)
+                rows["grip"].append(position)
+                rows["grasped"].append(float(task.grasped(item)))
+                rows["lift"].append(position[2] - rest)
     env.close()
     return {k: np.asarray(v) for k, v in rows.items()}
 
@@ -94,6 +97,12 @@ def main() -> None:
         with torch.no_grad():
             return untrained(torch.tensor(frames).permute(0, 3, 1, 2).float()).numpy()
 
+    def conv_map(frames: np.ndarray) -> np.ndarray:
+        """The tower's last 4 x 4 x 128 map, before its linear projection to 128-d."""
+        with torch.no_grad():
+            pixels = torch.tensor(frames).permute(0, 3, 1, 2).float()
+            return model.net.frames.convs(pixels / 127.5 - 1.0).flatten(1).numpy()
+
     front, wrist = tower(data["front"]), tower(data["wrist"])
     inputs = {
         "proprio alone": data["state"],
@@ -102,13 +111,16 @@ def main() -> None:
         "both views + proprio (the agent's input)": np.concatenate(
             [front, wrist, data["state"]], 1
         ),
+        "both views' 4x4 conv maps + proprio": np.concatenate(
+            [conv_map(data["front"]), conv_map(data["wrist"]), data["state"]], 1
+        ),
         "both views, untrained tower + proprio": np.concatenate(
             [untrained_tower(data["front"]), untrained_tower(data["wrist"]), data["state"]], 1
         ),
     }
     guess = np.linalg.norm(data["grip"][held] - data["grip"][:n_fit].mean(0), axis=1).mean()
-    print(f"guessing: grasp point {100 * guess:.1f} cm, grasped 0.50 (balanced accuracy)")
-    print(f"{'input':44s} {'grasp point':>12s} {'grasped acc.':>13s} {'lift, grasped':>14s}")
+    print(f"guessing: item xyz {100 * guess:.1f} cm, grasped 0.50 (balanced accuracy)")
+    print(f"{'input':44s} {'item xyz':>12s} {'grasped acc.':>13s} {'lift, grasped':>14s}")
     for name, x in inputs.items():
         grip = ridge(x, data["grip"], n_fit)[1]
         grip_error = np.linalg.norm(grip - data["grip"][held], axis=1).mean()
