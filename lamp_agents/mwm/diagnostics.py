@@ -45,7 +45,7 @@ from lamp_agents.mwm.world_model import RSSM
 from lamp_agents.replay import EpisodeRecorder, Replay, saved_episodes
 from lamp_rewards import RewardModel, load_reward_model
 
-HELD_OUT_SEED = 3 * 10**9  # above every training (seed * 1e5 + i) and evaluation (1e9 + step) seed
+HELD_OUT_SEED = 3 * 10**9  # above every training (seed * 1e5 + i) and evaluation (2e9 + i) seed
 SATURATED = 0.95  # |action| above this counts as at the bound
 HISTOGRAM_BINS = 20
 PROBE_EPISODES = 60  # the run's last episodes that the probes see

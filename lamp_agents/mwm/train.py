@@ -43,6 +43,7 @@ from lamp_agents.mwm.checkpoint import (
 from lamp_agents.mwm.config import MWMConfig, config_to_dict
 from lamp_agents.mwm.envs import make_env, make_eval_envs
 from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler
+from lamp_agents.sb3.evaluation import EVAL_SEED_BASE  # the layouts every agent evaluates on
 from lamp_agents.video import save_gif
 from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel, load_reward_model
 
@@ -201,7 +202,7 @@ def train(
             next_log = env_steps + c.log_every
         if eval_envs and env_steps >= next_eval and env_steps >= c.prefill:
             video = logdir / "eval" / f"episode_{env_steps:08d}.gif"
-            last_eval = evaluate(agent, eval_envs, c.eval_episodes, seed=10**9 + env_steps,
+            last_eval = evaluate(agent, eval_envs, c.eval_episodes, seed=EVAL_SEED_BASE,
                                  video=video)
             log.write(env_steps, "eval", last_eval)
             next_eval = env_steps + c.eval_every

@@ -96,3 +96,23 @@ def test_a_feature_agents_checkpoint_round_trips_without_an_mae(tmp_path):
 def test_an_unknown_encoder_is_refused():
     with pytest.raises(ValueError, match="encoder must be"):
         get_config("tiny", encoder="resnet")
+
+
+def test_every_evaluation_runs_on_the_layouts_feature_sac_evaluates_on(tmp_path, monkeypatch):
+    from lamp_agents.mwm import train
+    from lamp_agents.sb3 import evaluation
+
+    seeds = []
+
+    def recording(agent, envs, episodes, seed, video):
+        seeds.append(seed)
+        return {"success_rate": 0.0, "return": 0.0}
+
+    monkeypatch.setattr(train, "evaluate", recording)
+    config = get_config("tiny", eval_every=20, eval_episodes=2)
+    train.train_from_scratch(
+        config, "LampReachTarget-v0", tmp_path / "run", steps=70, max_episode_steps=12,
+        progress=False,
+    )  # fmt: skip
+    assert len(seeds) >= 2
+    assert set(seeds) == {evaluation.EVAL_SEED_BASE}  # episode i: layout EVAL_SEED_BASE + i
