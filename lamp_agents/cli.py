@@ -180,6 +180,8 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
         module = importlib.import_module(AGENTS[args.agent])
         try:
             check_run_logdir(args.logdir, args.agent)
+            if name == "finetune":
+                _check_instruction(args)
             return getattr(module, name)(args)
         except ValueError as error:
             parser.error(str(error) + ("" if chosen else _other_agent_hint(args)))
@@ -187,6 +189,17 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
             parser.error(str(error))
 
     return handler
+
+
+def _check_instruction(args: argparse.Namespace) -> None:
+    """``--instruction`` must say something, and cannot be given with ``--tune-instruction``
+    (which it would silently override)."""
+    if args.instruction is not None and not args.instruction.strip():
+        raise ValueError("--instruction is empty: give the instruction, or leave it out for the "
+                         "task's first")  # fmt: skip
+    if args.instruction is not None and args.tune_instruction:
+        raise ValueError("give --instruction or --tune-instruction, not both (the instruction "
+                         "given would be used, untuned)")  # fmt: skip
 
 
 def _other_agent_hint(args: argparse.Namespace) -> str:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import types
 import typing
 from collections.abc import Sequence
@@ -93,12 +94,17 @@ def check_finite(config: Any) -> None:
             raise ValueError(f"{field.name} must be a finite number, got {value}")
 
 
+def check_count(name: str, value: Any, least: int = 1) -> None:
+    """A ValueError unless ``value`` is an integer ``>= least`` (a size, a count, a period)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < least:
+        kind = "a positive integer" if least == 1 else f"an integer >= {least}"
+        raise ValueError(f"{name} must be {kind}, got {value!r}")
+
+
 def check_positive(config: Any, names: Sequence[str]) -> None:
     """A ValueError naming the first of ``names`` that is not a positive integer."""
     for name in names:
-        value = getattr(config, name)
-        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        check_count(name, getattr(config, name))
 
 
 class SideBySideEvaluation:
@@ -114,4 +120,10 @@ class SideBySideEvaluation:
         return min(self.eval_envs, self.eval_episodes)
 
 
-__all__ = ["SideBySideEvaluation", "check_finite", "check_positive", "parse_assignments"]
+__all__ = [
+    "SideBySideEvaluation",
+    "check_count",
+    "check_finite",
+    "check_positive",
+    "parse_assignments",
+]

@@ -31,6 +31,7 @@ from torch import nn
 import lamp_envs
 from lamp_agents.sb3.action_repeat import ActionRepeat
 from lamp_agents.sb3.safe_load import BoxShape, load_ppo, read_model, space_shapes
+from lamp_agents.settings import check_count
 from lamp_rewards import LANG_KEY, InstructionWrapper, RewardModel, load_reward_model
 
 
@@ -48,6 +49,7 @@ def make_instructed_venv(
     conditioned on one instruction (default: the task's first) by
     :class:`lamp_rewards.InstructionWrapper`, embedded by ``model``, and acting every
     ``action_repeat`` env steps (:class:`~lamp_agents.sb3.action_repeat.ActionRepeat`)."""
+    check_count("n_envs", n_envs)
     instruction = lamp_envs.instructions(env_id)[0] if instruction is None else instruction
 
     def wrap(env: gym.Env) -> gym.Env:

@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 import lamp_envs
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
+from lamp_agents.settings import check_count
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 
@@ -44,6 +45,7 @@ def make_pretrain_venv(
     """
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    check_count("n_envs", n_envs)
     venv = make_vec_env(
         env_id,
         n_envs=n_envs,

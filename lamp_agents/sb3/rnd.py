@@ -13,6 +13,7 @@ The reward the agent gets is ``scale * b / mag`` (``reward_mode="replace"``) or
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from lamp_agents.explore.rnd import RND
 from lamp_agents.nets import OptimizerConfig
 from lamp_agents.sb3.terminal import next_observations
+from lamp_agents.settings import check_count
 from lamp_rewards import check_reward_mode
 
 
@@ -63,6 +65,11 @@ class RNDRewardWrapper(VecEnvWrapper):
     ) -> None:
         super().__init__(venv)
         check_reward_mode(reward_mode)
+        for name, value in (("embedding_dim", embedding_dim), ("hidden_dim", hidden_dim)):
+            check_count(name, value)
+        check_count("update_every", update_every, least=0)
+        if not math.isfinite(scale):
+            raise ValueError(f"scale must be finite, got {scale}")
         space = venv.observation_space
         self.image_key: str | None = image_key if isinstance(space, spaces.Dict) else None
         image_space = space[image_key] if self.image_key is not None else space

@@ -123,6 +123,8 @@ class RewardModel(ABC):
 
     def encode_frames(self, frames: np.ndarray, batch_size: int = 64) -> torch.Tensor:
         """Features ``[N, F]`` (float32) of uint8 frames ``[N, H, W, 3]``, in batches."""
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
         pixels = frames_to_tensor(frames, self.device)
         with fast_inference(self.device, self.bf16):
             chunks = [

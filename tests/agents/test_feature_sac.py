@@ -233,6 +233,25 @@ def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
         assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("given", "message"),
+    [  # the empty one became the task's first instruction, the tuning was skipped: silently
+        (["--instruction", " "], "--instruction is empty"),
+        (["--instruction", "reach it", "--tune-instruction", "3"],
+         "give --instruction or --tune-instruction, not both"),
+    ],
+)  # fmt: skip
+@pytest.mark.parametrize("agent", ["feature-sac", "mwm"])
+def test_finetune_instruction_options_that_would_be_dropped(agent, given, message, tmp_path,
+                                                            capsys):  # fmt: skip
+    argv = ["finetune", "--agent", agent, "--checkpoint", str(tmp_path / "pre"), "--env",
+            "LampReachTarget-v0", "--logdir", str(tmp_path / "ft"), *given]  # fmt: skip
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err and not (tmp_path / "ft").exists()
+
+
 def test_a_bad_prompt_style_is_refused_before_the_logdir_is_made(tmp_path, capsys):
     # it used to be refused after config.json was written, with a hint to use --agent mwm
     # (which refuses it too)

@@ -133,6 +133,28 @@ def test_rnd_refuses_small_images():
         RNDRewardWrapper(venv)
 
 
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [  # each was accepted (a never-training or empty RND, a NaN reward) or a torch traceback
+        ({"update_every": -1}, "update_every must be an integer >= 0, got -1"),
+        ({"embedding_dim": 0}, "embedding_dim must be a positive integer, got 0"),
+        ({"hidden_dim": -1}, "hidden_dim must be a positive integer, got -1"),
+        ({"scale": float("nan")}, "scale must be finite, got nan"),
+    ],
+)
+def test_rnd_refuses_sizes_and_scales_that_cannot_make_sense(setting, message):
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        RNDRewardWrapper(reach_venv(n_envs=1), **setting)
+
+
+def test_venvs_of_no_envs_are_refused(model):
+    # SB3's make_vec_env failed with "IndexError: list index out of range"
+    with pytest.raises(ValueError, match="^n_envs must be a positive integer, got 0$"):
+        make_instructed_venv("LampReachTarget-v0", model, n_envs=0)
+    with pytest.raises(ValueError, match="^n_envs must be a positive integer, got -2$"):
+        make_pretrain_venv(n_envs=-2, model=model)
+
+
 def test_mix_reward_is_alpha_rnd_plus_one_minus_alpha_lamp(model):
     venv = make_pretrain_venv(
         n_envs=2, alpha=0.9, image_size=SIZE, model=model, rnd_kwargs={"normalize_bonus": False}

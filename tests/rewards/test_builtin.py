@@ -86,6 +86,16 @@ def test_missing_or_malformed_weights_are_clear_errors(tmp_path) -> None:
         load(broken)
 
 
+@pytest.mark.parametrize("batch_size", [0, -1, 2.5])
+def test_frames_are_encoded_in_batches_of_a_positive_size(shipped, batch_size) -> None:
+    # 0 failed in range(), -1 in torch.cat of no chunks
+    frames = np.zeros((3, 64, 64, 3), np.uint8)
+    message = f"^batch_size must be a positive integer, got {batch_size}$"
+    with pytest.raises(ValueError, match=message):
+        shipped.encode_frames(frames, batch_size=batch_size)
+    assert shipped.encode_frames(frames, batch_size=2).shape == shipped.encode_frames(frames).shape
+
+
 def test_bf16_is_used_by_default_only_where_the_cpu_has_it_natively() -> None:
     """An AVX2 CPU emulates bf16 several times slower than fp32: there the default model is
     the fp32 one; on an AVX512-BF16 / AMX CPU it is the bf16 one."""
