@@ -38,10 +38,10 @@ import numpy as np
 import torch
 from feature_sac_design import FIT_LAYOUTS, STEPS, collect, probe_error
 
+from lamp_agents.common.nets import Optimizer, chunked
 from lamp_agents.mwm.agent import build_mae
 from lamp_agents.mwm.config import MWMConfig, get_config
 from lamp_agents.mwm.mae import MaskedAutoencoder
-from lamp_agents.nets import Optimizer, chunked
 
 EVERY = 1  # every step: 2,700 frames to train on
 BATCH = 128

@@ -28,9 +28,9 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import DummyVecEnv
 from torch.utils.flop_counter import FlopCounterMode
 
+from lamp_agents.common.settings import parse_assignments
 from lamp_agents.feature_sac.config import get_config
 from lamp_agents.feature_sac.update import FeatureSAC
-from lamp_agents.settings import parse_assignments
 from lamp_rewards import describe_bf16
 
 SPACE = spaces.Dict(

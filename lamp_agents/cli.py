@@ -18,10 +18,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from lamp_agents.common.locks import LogdirInUse, check_run_logdir
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.experiment.driver import BACKENDS
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
-from lamp_agents.locks import LogdirInUse, check_run_logdir
 from lamp_envs import PRETRAIN_ENV_ID
 from lamp_rewards import DEFAULT_PROMPT_STYLE, PROMPT_STYLES
 
@@ -61,7 +61,7 @@ def prompt_style(text: str) -> int:
 
 def device_name(text: str) -> str:
     """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
-    from lamp_agents.devices import check_device
+    from lamp_agents.common.devices import check_device
 
     try:
         return check_device(text)

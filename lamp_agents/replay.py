@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from lamp_agents.files import replacing
+from lamp_agents.common.files import replacing
 from lamp_rewards import LANG_KEY, RewardModel, relabel_episode
 
 Episode = dict[str, Any]

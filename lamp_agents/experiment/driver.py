@@ -23,7 +23,8 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from lamp_agents.devices import check_device, is_cuda
+from lamp_agents.common.devices import check_device, is_cuda
+from lamp_agents.common.locks import logdir_kind
 from lamp_agents.experiment.grid import (
     DEFAULT_REWARD_MODEL,
     ExperimentConfig,
@@ -43,7 +44,6 @@ from lamp_agents.experiment.storage import (
     read_rows,
     record_run,
 )
-from lamp_agents.locks import logdir_kind
 from lamp_rewards import DEFAULT_PROMPT_STYLE, MODEL_LOADERS
 
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended

@@ -22,7 +22,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from lamp_agents.devices import is_cuda
+from lamp_agents.common.devices import is_cuda
 from lamp_agents.experiment.driver import StepFile, pretrain_job, train_run, worker_setup
 from lamp_agents.experiment.grid import Pretraining, Run, start_order
 

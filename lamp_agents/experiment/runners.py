@@ -247,7 +247,7 @@ def _check_agent(name: str) -> None:
 
 def agent_overrides(name: str, assignments: Sequence[str]) -> dict[str, Any]:
     """``--set FIELD=VALUE`` items checked against the agent's config dataclass."""
-    from lamp_agents.settings import parse_assignments
+    from lamp_agents.common.settings import parse_assignments
 
     _check_agent(name)
     return parse_assignments(RUNNERS[name].config_class(), assignments)

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-from lamp_agents.locks import lock
+from lamp_agents.common.locks import lock
 
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")

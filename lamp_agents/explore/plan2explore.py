@@ -17,7 +17,7 @@ of ``Normal(mu_m, 1)`` (the "MSE" distribution), so training minimises
 
 The heads share their inputs, so by default they run as stacked :class:`EnsembleLinear` layers:
 one batched matmul per layer instead of ``M`` small ones (``vectorized=False`` keeps the plain
-per-head loop over :func:`lamp_agents.nets.mlp`, for comparison).
+per-head loop over :func:`lamp_agents.common.nets.mlp`, for comparison).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from lamp_agents.nets import Optimizer, OptimizerConfig, mlp
+from lamp_agents.common.nets import Optimizer, OptimizerConfig, mlp
 
 P2E_OPTIMIZER = OptimizerConfig(lr=3e-4)  # the paper's "Exploration Optimization" row
 

@@ -23,7 +23,7 @@ import math
 import torch
 from torch import nn
 
-from lamp_agents.nets import Optimizer, OptimizerConfig, StreamNorm
+from lamp_agents.common.nets import Optimizer, OptimizerConfig, StreamNorm
 from lamp_rewards import RunningMeanStd
 
 OBS_CLIP = 5.0

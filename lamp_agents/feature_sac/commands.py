@@ -11,8 +11,8 @@ import argparse
 import json
 from typing import Any
 
+from lamp_agents.common.settings import parse_assignments
 from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
-from lamp_agents.settings import parse_assignments
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-from lamp_agents.settings import SideBySideEvaluation
+from lamp_agents.common.settings import SideBySideEvaluation
 
 NOVELTIES = ("p2e", "rnd")
 # "probe": the paper's linear probe, bodies frozen under fresh output layers; "bodies": bodies

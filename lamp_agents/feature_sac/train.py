@@ -25,13 +25,13 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
+from lamp_agents.common.files import replacing
+from lamp_agents.common.locks import hold_logdir
 from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
 from lamp_agents.feature_sac.policy import FeatureSACPolicy
 from lamp_agents.feature_sac.update import FeatureSAC
-from lamp_agents.files import replacing
-from lamp_agents.locks import hold_logdir
 from lamp_agents.sb3.action_repeat import repeat_wrapper
 from lamp_agents.sb3.evaluation import (
     CURVE_FILE,

@@ -28,9 +28,9 @@ from functools import partial
 import torch
 from torch import nn
 
+from lamp_agents.common.nets import Optimizer, StreamNorm, chunked, frozen, mlp
 from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.world_model import RSSM, State, WorldModel, stack_states
-from lamp_agents.nets import Optimizer, StreamNorm, chunked, frozen, mlp
 
 RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 """``(feat [H+1, N, F], action [H+1, N, A]) -> reward [H, N]`` of imagined states 1..H."""

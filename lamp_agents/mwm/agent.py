@@ -30,12 +30,12 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
+from lamp_agents.common.nets import Optimizer, StreamNorm, chunk_slices, chunked, frozen
 from lamp_agents.explore import RND, Plan2Explore
 from lamp_agents.mwm.actor_critic import ActorCritic
 from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.mae import MaskedAutoencoder
 from lamp_agents.mwm.world_model import RSSM, State, WorldModel
-from lamp_agents.nets import Optimizer, StreamNorm, chunk_slices, chunked, frozen
 from lamp_rewards import RewardModel, bf16_pays, load_reward_model
 
 PolicyState = tuple[State, torch.Tensor] | None  # (RSSM state, previous action) of one env

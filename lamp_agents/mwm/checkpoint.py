@@ -19,7 +19,7 @@ from typing import Any
 
 import torch
 
-from lamp_agents.files import replacing
+from lamp_agents.common.files import replacing
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.config import MWMConfig, config_from_dict, config_to_dict
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from lamp_agents.common.settings import parse_assignments
 from lamp_agents.mwm.config import MWMConfig
-from lamp_agents.settings import parse_assignments
 
 DEFAULT_PRESET = "small"
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
-from lamp_agents.nets import OptimizerConfig
-from lamp_agents.settings import SideBySideEvaluation, check_finite
+from lamp_agents.common.nets import OptimizerConfig
+from lamp_agents.common.settings import SideBySideEvaluation, check_finite
 
 EXPLORATIONS = ("p2e", "rnd", "none")
 
@@ -117,7 +117,7 @@ class MWMConfig(SideBySideEvaluation):
     # AVX512-BF16 / AMX CPU; other CPUs emulate it, slower than fp32: lamp_rewards.bf16_pays)
     bf16: bool | None = None
     vectorized_ensemble: bool = True
-    # Big batches in chunks on a CPU (``lamp_agents.nets.chunked``; 0 = all at once): frames
+    # Big batches in chunks on a CPU (``lamp_agents.common.nets.chunked``; 0 = all at once): frames
     # for the ViTs (MAE steps as accumulated micro-batches), start states for the imagined
     # rollouts' heads and Plan2Explore ensemble. The same update, cut up, because on a CPU fresh
     # GB-sized temporaries cost more in page faults than in arithmetic (benchmarks/agent_speed.py).

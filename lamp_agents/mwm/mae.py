@@ -29,8 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lamp_agents.common.nets import symlog
 from lamp_agents.mwm.vit import Transformer, sincos_pos_embed_2d, xavier_init
-from lamp_agents.nets import symlog
 
 PROPRIO_DIM = 10  # gripper open, tip pose (7), finger joints (2)
 LANG_DIM = 768  # R3M's DistilBERT instruction embedding

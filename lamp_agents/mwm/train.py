@@ -32,7 +32,8 @@ import torch
 from tqdm.auto import tqdm
 
 import lamp_envs
-from lamp_agents.locks import hold_logdir
+from lamp_agents.common.locks import hold_logdir
+from lamp_agents.common.video import save_gif
 from lamp_agents.mwm.agent import MWMAgent, PolicyState
 from lamp_agents.mwm.checkpoint import (
     checkpoint_config,
@@ -44,7 +45,6 @@ from lamp_agents.mwm.config import MWMConfig, config_to_dict
 from lamp_agents.mwm.envs import make_env, make_eval_envs
 from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler
 from lamp_agents.sb3.evaluation import EVAL_SEED_BASE  # the layouts every agent evaluates on
-from lamp_agents.video import save_gif
 from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel, load_reward_model
 
 CHECKPOINT = "checkpoint.pt"

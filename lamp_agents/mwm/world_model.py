@@ -25,9 +25,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lamp_agents.common.nets import chunked, mlp, symexp, symlog
 from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.vit import Transformer
-from lamp_agents.nets import chunked, mlp, symexp, symlog
 
 State = dict[str, torch.Tensor]  # "deter" [.., D], "stoch" [.., S*K] one-hot, "logits" [.., S, K]
 

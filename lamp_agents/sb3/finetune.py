@@ -29,9 +29,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch import nn
 
 import lamp_envs
+from lamp_agents.common.settings import check_count
 from lamp_agents.sb3.action_repeat import ActionRepeat
 from lamp_agents.sb3.safe_load import BoxShape, load_ppo, read_model, space_shapes
-from lamp_agents.settings import check_count
 from lamp_rewards import LANG_KEY, InstructionWrapper, RewardModel, load_reward_model
 
 

@@ -18,9 +18,9 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import lamp_envs
+from lamp_agents.common.settings import check_count
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
-from lamp_agents.settings import check_count
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 

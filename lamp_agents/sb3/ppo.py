@@ -18,12 +18,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
-from lamp_agents.files import replacing
+from lamp_agents.common.files import replacing
+from lamp_agents.common.settings import SideBySideEvaluation, check_finite, check_positive
 from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCallback
 from lamp_agents.sb3.finetune import finetune, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
-from lamp_agents.settings import SideBySideEvaluation, check_finite, check_positive
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 MODEL_FILE = "model.zip"

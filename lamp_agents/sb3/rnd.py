@@ -22,10 +22,10 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from lamp_agents.common.nets import OptimizerConfig
+from lamp_agents.common.settings import check_count
 from lamp_agents.explore.rnd import RND
-from lamp_agents.nets import OptimizerConfig
 from lamp_agents.sb3.terminal import next_observations
-from lamp_agents.settings import check_count
 from lamp_rewards import check_reward_mode
 
 

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from lamp_agents.devices import check_device
+from lamp_agents.common.devices import check_device
 
 
 def test_devices_lamp_runs_on() -> None:

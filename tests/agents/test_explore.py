@@ -6,8 +6,8 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 
 import lamp_envs  # noqa: F401
+from lamp_agents.common.nets import OptimizerConfig
 from lamp_agents.explore import RND, Disagreement, EnsembleLinear, Plan2Explore
-from lamp_agents.nets import OptimizerConfig
 from lamp_agents.sb3 import RNDRewardWrapper
 
 FEAT, STOCH, ACTION, MEMBERS = 24, 16, 3, 5

@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from lamp_agents.files import replacing
+from lamp_agents.common.files import replacing
 
 
 def test_a_write_that_fails_keeps_the_old_file_and_says_disk(tmp_path, monkeypatch):

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from lamp_agents.cli import main
-from lamp_agents.locks import logdir_kind
+from lamp_agents.common.locks import logdir_kind
 
 # a run that would be short if it started (it must not)
 QUICK = ["--steps", "1", "--no-progress", "--max-episode-steps", "5"]

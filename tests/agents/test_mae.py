@@ -5,9 +5,9 @@ import math
 import pytest
 import torch
 
+from lamp_agents.common.nets import Optimizer, OptimizerConfig
 from lamp_agents.mwm.mae import IMAGENET_MEAN, IMAGENET_STD, MaskedAutoencoder
 from lamp_agents.mwm.vit import Attention, Transformer, sincos_pos_embed_2d
-from lamp_agents.nets import Optimizer, OptimizerConfig
 
 TINY = dict(
     image_size=16,

@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from lamp_agents.nets import Optimizer, OptimizerConfig, chunk_slices, chunked, mlp
+from lamp_agents.common.nets import Optimizer, OptimizerConfig, chunk_slices, chunked, mlp
 
 
 def _two_heads(net: nn.Module):

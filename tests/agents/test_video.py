@@ -1,4 +1,4 @@
-"""lamp_agents.video: episode frames from any obs -> action policy, and the GIF they become."""
+"""lamp_agents.common.video: episode frames from any obs -> action policy, and their GIF."""
 
 import gymnasium as gym
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 from PIL import Image
 
 import lamp_envs  # noqa: F401  (registers the env ids)
-from lamp_agents.video import record_episode, save_gif
+from lamp_agents.common.video import record_episode, save_gif
 
 
 class Countdown(gym.Env):

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.utils.checkpoint import checkpoint
 
-from lamp_agents.settings import check_finite
+from lamp_agents.common.settings import check_finite
 
 
 def mlp(
