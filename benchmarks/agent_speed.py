@@ -132,7 +132,7 @@ def replay_bytes_ratio(episodes: int = 2) -> tuple[float, int]:
     """Replay bytes per stored transition / raw bytes of one observation (real episodes)."""
     import gymnasium as gym
 
-    from lamp_agents.replay import EpisodeRecorder, Replay
+    from lamp_agents.mwm.replay import EpisodeRecorder, Replay
     from lamp_rewards import InstructionWrapper, load_reward_model
 
     env = InstructionWrapper(gym.make("lamp_envs:LampPretrain-v0"), load_reward_model())

@@ -6,6 +6,7 @@
     actor_critic.py  behaviour learned in imagination (lambda-returns, slow critic)
     agent.py         the composition and one update; acting in an env
     checkpoint.py    named, shape-checked checkpoints
+    replay.py        the episode replay (saved episodes, VLM relabelling, batches)
     envs.py, train.py, commands.py   the pretrain / finetune loops and ``lamp pretrain|finetune``
 """
 

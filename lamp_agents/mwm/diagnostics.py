@@ -41,8 +41,8 @@ import lamp_envs
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
 from lamp_agents.mwm.envs import lamp_spaces, make_env
+from lamp_agents.mwm.replay import EpisodeRecorder, Replay, saved_episodes
 from lamp_agents.mwm.world_model import RSSM
-from lamp_agents.replay import EpisodeRecorder, Replay, saved_episodes
 from lamp_rewards import RewardModel, load_reward_model
 
 HELD_OUT_SEED = 3 * 10**9  # above every training (seed * 1e5 + i) and evaluation (2e9 + i) seed

@@ -3,7 +3,7 @@
 Pretraining samples an instruction per episode from a prompt style; finetuning fixes one.
 :class:`lamp_rewards.InstructionWrapper` only *embeds* the instruction (``lang_embedding``, as
 the language reward wrappers do); it scores nothing: the VLM reward is computed once per
-finished episode by the replay's relabelling hook (:class:`lamp_agents.replay.VLMRelabeler`),
+finished episode by the replay's relabelling hook (:class:`lamp_agents.mwm.replay.VLMRelabeler`),
 in one batched pass.
 """
 

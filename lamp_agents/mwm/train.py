@@ -43,7 +43,7 @@ from lamp_agents.mwm.checkpoint import (
 )
 from lamp_agents.mwm.config import MWMConfig, config_to_dict
 from lamp_agents.mwm.envs import make_env, make_eval_envs
-from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler
+from lamp_agents.mwm.replay import EpisodeRecorder, Replay, VLMRelabeler
 from lamp_agents.sb3.evaluation import EVAL_SEED_BASE  # the layouts every agent evaluates on
 from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel, load_reward_model
 

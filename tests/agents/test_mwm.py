@@ -20,9 +20,9 @@ from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import load_into, read_checkpoint, save_checkpoint
 from lamp_agents.mwm.config import get_config
 from lamp_agents.mwm.envs import lamp_spaces, make_eval_envs
+from lamp_agents.mwm.replay import Replay
 from lamp_agents.mwm.train import evaluate
 from lamp_agents.plots import moving_average
-from lamp_agents.replay import Replay
 from lamp_envs import instructions
 from lamp_rewards import load_reward_model
 from tests.deadlines import deadline

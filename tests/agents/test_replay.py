@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import lamp_envs  # noqa: F401  (registers the Lamp env ids)
-from lamp_agents.replay import EpisodeRecorder, Replay, VLMRelabeler, episode_length
+from lamp_agents.mwm.replay import EpisodeRecorder, Replay, VLMRelabeler, episode_length
 from lamp_rewards import load_reward_model
 from lamp_rewards.wrappers import LANG_KEY, LanguageRewardWrapper
 
