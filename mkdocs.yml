@@ -31,7 +31,7 @@ plugins:
   - mkdocstrings:
       handlers:
         python:
-          paths: [., lamp_agents]  # lamp_agents/feature_sac is a namespace package: found as feature_sac
+          paths: [.]
           options:
             docstring_style: null
             show_source: false
