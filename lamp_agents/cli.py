@@ -124,6 +124,26 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     return _draw([args.logdir], parser, args.bootstrap_reps)
 
 
+def _plot(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """``lamp plot``: one experiment logdir (``--logdir``, or given alone), or run logdirs with
+    their figure's options; an option the chosen kind does not take is refused, not dropped."""
+    from lamp_agents.plots import is_experiment_logdir
+
+    if args.logdir and args.logdirs:
+        parser.error(f"give --logdir or logdirs, not both ({args.logdirs} would be ignored)")
+    default = [str(default_logdir(DEFAULT_PRESET))]
+    logdirs = [args.logdir] if args.logdir else args.logdirs or default
+    figure = {"out": args.out, "window": args.window, "title": args.title}
+    if len(logdirs) == 1 and is_experiment_logdir(logdirs[0]):
+        options = [f"--{name}" for name, value in figure.items() if value is not None]
+        if options:
+            parser.error(f"{logdirs[0]} is an experiment's logdir, whose figures take no "
+                         f"{', '.join(options)} (those are for run logdirs)")  # fmt: skip
+        return _draw(logdirs, parser, args.bootstrap_reps)
+    figure = {"out": "curves.png", "window": 5} | {k: v for k, v in figure.items() if v is not None}
+    return _draw(logdirs, parser, args.bootstrap_reps, **figure)
+
+
 def _draw(
     logdirs: list[str], parser: argparse.ArgumentParser, reps: int, **run_figure: Any
 ) -> int:
@@ -250,8 +270,7 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     parser.add_argument(
         "--eval-every",
         type=positive_int,
-        default=5_000,
-        help="feature-sac: env steps per evaluation",
+        help="env steps per evaluation (feature-sac: default 5000; mwm: the config's eval_every)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -340,20 +359,17 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluations' success and return (and MWM's training-episode returns).",
     )
     plot.add_argument(
-        "logdirs", nargs="*", default=[str(default_logdir(DEFAULT_PRESET))],
+        "logdirs", nargs="*",
         help="an experiment logdir, or run logdirs (default: the quick experiment's)",
     )  # fmt: skip
     plot.add_argument("--logdir", help="an experiment logdir (the same as giving it alone)")
-    plot.add_argument("--out", default="curves.png", help="the runs' figure (PNG)")
-    plot.add_argument("--window", type=positive_int, default=5, help="episodes per average")
+    plot.add_argument("--out", help="the runs' figure (PNG; default curves.png)")
+    plot.add_argument(
+        "--window", type=positive_int, help="episodes per average (runs; default 5)"
+    )
     plot.add_argument("--title", help="the runs' figure's title")
     _bootstrap_argument(plot)
-    plot.set_defaults(
-        handler=lambda args: _draw(
-            [args.logdir] if args.logdir else args.logdirs, plot, args.bootstrap_reps,
-            out=args.out, window=args.window, title=args.title,
-        )
-    )  # fmt: skip
+    plot.set_defaults(handler=lambda args: _plot(args, plot))
 
     diag = sub.add_parser(
         "diagnose",

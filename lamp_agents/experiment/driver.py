@@ -215,6 +215,8 @@ def run_experiment(
     config.check()
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ValueError(f"--address {address} is a Ray cluster's: add --backend ray")
     if backend == "ray" and is_cuda(device) and device != "cuda":
         raise ValueError(f"with --backend ray give --device cuda (Ray picks the GPU), not {device}")
     check_device(device, on_this_machine=backend == "local" or address is None)

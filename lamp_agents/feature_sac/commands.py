@@ -14,6 +14,8 @@ from typing import Any
 from lamp_agents.common.settings import parse_assignments
 from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
 
+EVAL_EVERY = 5_000  # env steps per evaluation unless --eval-every says otherwise
+
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     """``--set`` fields, and ``--max-episode-steps`` (a config field of this agent)."""
@@ -21,6 +23,10 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     if args.max_episode_steps is not None:
         overrides["max_episode_steps"] = args.max_episode_steps
     return overrides
+
+
+def _eval_every(args: argparse.Namespace) -> int:
+    return EVAL_EVERY if args.eval_every is None else args.eval_every
 
 
 def config(args: argparse.Namespace) -> FeatureSACConfig:
@@ -43,7 +49,7 @@ def train(args: argparse.Namespace) -> int:
     train_from_scratch(
         args.env, config(args), args.steps, args.logdir, seed=args.seed,
         reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
-        eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
+        eval_every=_eval_every(args), device=args.device, progress=not args.no_progress,
     )  # fmt: skip
     return _report(args.logdir)
 
@@ -59,9 +65,27 @@ def pretrain(args: argparse.Namespace) -> int:
     run(
         config(args), args.steps, args.logdir, seed=args.seed, prompt_style=args.prompt_style,
         reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
-        eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
+        eval_every=_eval_every(args), device=args.device, progress=not args.no_progress,
     )  # fmt: skip
     return _report(args.logdir)
+
+
+def _check_language_model(args: argparse.Namespace) -> None:
+    """Finetuning embeds the instruction with the pretraining's language model: a
+    ``--reward-model`` / ``--reward-checkpoint`` naming another would be ignored, so refuse it."""
+    from lamp_agents.feature_sac.train import read_run
+
+    given = (args.reward_model, args.reward_checkpoint)
+    if given == ("builtin", None):  # the defaults: nothing asked for
+        return
+    saved = read_run(args.checkpoint)  # the errors finetuning itself gives for a bad logdir
+    used = (saved["reward_model"], saved["reward_checkpoint"])
+    if given != used:
+        raise ValueError(
+            f"feature-SAC finetuning embeds the instruction with its pretraining's language "
+            f"model ({used[0]}, checkpoint {used[1]}): leave out --reward-model / "
+            "--reward-checkpoint"
+        )
 
 
 def finetune(args: argparse.Namespace) -> int:
@@ -69,10 +93,11 @@ def finetune(args: argparse.Namespace) -> int:
 
     if args.preset is not None:
         raise ValueError("feature-SAC finetuning takes the pretraining's config: use --set")
+    _check_language_model(args)
     run(
         args.checkpoint, args.env, args.steps, args.logdir, seed=args.seed,
         instruction=args.instruction, tune_instruction=args.tune_instruction,
-        eval_every=args.eval_every, device=args.device, progress=not args.no_progress,
+        eval_every=_eval_every(args), device=args.device, progress=not args.no_progress,
         **_overrides(args),
     )  # fmt: skip
     return _report(args.logdir)

@@ -28,11 +28,22 @@ def _reward_model(args: argparse.Namespace) -> Any:
     return load_reward_model(args.reward_model, args.reward_checkpoint, device=args.device)
 
 
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """``--set`` fields, and ``--eval-every`` (a config field of this agent)."""
+    overrides = parse_assignments(MWMConfig, args.set)
+    if args.eval_every is not None:
+        if overrides.get("eval_every", args.eval_every) != args.eval_every:
+            raise ValueError("--eval-every and --set eval_every disagree: give one")
+        overrides["eval_every"] = args.eval_every
+    return overrides
+
+
 def config(args: argparse.Namespace) -> MWMConfig:
-    """The config ``--preset`` and ``--set`` name (a ``ValueError`` says what is wrong)."""
+    """The config ``--preset``, ``--set`` and ``--eval-every`` name (a ``ValueError`` says what
+    is wrong)."""
     from lamp_agents.mwm.config import get_config
 
-    return get_config(args.preset or DEFAULT_PRESET, **parse_assignments(MWMConfig, args.set))
+    return get_config(args.preset or DEFAULT_PRESET, **_overrides(args))
 
 
 def _print_result(result: Any) -> int:
@@ -96,7 +107,7 @@ def finetune(args: argparse.Namespace) -> int:
         max_episode_steps=args.max_episode_steps,
         progress=not args.no_progress,
         preset=args.preset,
-        **parse_assignments(MWMConfig, args.set),
+        **_overrides(args),
     )
     return _print_result(result)
 

@@ -193,6 +193,7 @@ def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
         ("--set", "alpha=nan", "alpha must be a finite number, got 'nan'"),
         ("--reward-checkpoint", "clip=/models/clip.pt", "for ['clip'], which no run uses"),
         ("--reward-checkpoint", "r3m=/models/r3m.pt", "for ['r3m'], which no run uses"),
+        ("--address", "ray://head:10001", "is a Ray cluster's: add --backend ray"),
     ],
 )
 def test_bad_input_names_the_valid_choices(flag, value, valid, tmp_path, capsys):
