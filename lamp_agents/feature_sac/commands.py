@@ -88,12 +88,25 @@ def _check_language_model(args: argparse.Namespace) -> None:
         )
 
 
+def _check_model_file(logdir: str) -> None:
+    """Read the pretraining's model file the safe way before anything is written, so a file
+    that is refused (:mod:`lamp_agents.sb3.safe_load`) leaves no new logdir behind."""
+    from pathlib import Path
+
+    from lamp_agents.feature_sac.train import MODEL_FILE
+    from lamp_agents.sb3.safe_load import read_model
+
+    if (Path(logdir) / MODEL_FILE).is_file():  # else finetuning says the pretraining did not end
+        read_model(Path(logdir) / MODEL_FILE)
+
+
 def finetune(args: argparse.Namespace) -> int:
     from lamp_agents.feature_sac.train import finetune as run
 
     if args.preset is not None:
         raise ValueError("feature-SAC finetuning takes the pretraining's config: use --set")
     _check_language_model(args)
+    _check_model_file(args.checkpoint)
     run(
         args.checkpoint, args.env, args.steps, args.logdir, seed=args.seed,
         instruction=args.instruction, tune_instruction=args.tune_instruction,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import inspect
 import io
 import json
+import pickle
 import re
 import zipfile
 from dataclasses import dataclass
@@ -130,11 +131,14 @@ def read_model(path: str | PathLike) -> SavedModel:
 def _weights(path: Path, name: str, raw: bytes) -> Any:
     try:
         return torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-    except Exception as error:  # weights_only's refusal is an UnpicklingError
+    except pickle.UnpicklingError as error:  # weights_only's refusal of any other object
+        first = str(error).strip().splitlines()[0]
         raise ValueError(
             f"refused {path}: its {name} holds more than tensors, and reading it could run "
-            f"code ({type(error).__name__}: {str(error).splitlines()[0]})"
+            f"code ({first})"
         ) from None
+    except (RuntimeError, EOFError, ValueError) as error:  # a truncated or corrupt entry
+        raise ValueError(f"{path}'s {name} is not readable: {error}") from None
 
 
 def load_into(agent: Agent, saved: SavedModel | str | PathLike) -> Agent:

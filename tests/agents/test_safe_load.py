@@ -100,6 +100,13 @@ def test_a_state_dict_holding_an_object_is_refused(ppo_zip, tmp_path):
     with pytest.raises(ValueError, match=r"its policy\.pth holds more than tensors"):
         read_model(path)
     assert not marker.exists()
+    with zipfile.ZipFile(path) as archive:
+        files = {n: archive.read(n) for n in archive.namelist()}
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, content in files.items():
+            archive.writestr(name, content[:40] if name == "policy.pth" else content)
+    with pytest.raises(ValueError, match=r"model\.zip's policy\.pth is not readable"):
+        read_model(path)
 
 
 def test_files_that_are_not_models_or_do_not_fit_are_refused(ppo_zip, model, tmp_path):
@@ -149,3 +156,4 @@ def test_lamp_finetune_runs_no_payload_of_a_pretraining(tmp_path, capsys):
         main([*args, "--logdir", str(tmp_path / "ft2"), "--no-progress"])
     assert error.value.code == 2 and not marker.exists()
     assert "its policy.pth holds more than tensors" in capsys.readouterr().err
+    assert not (tmp_path / "ft2").exists()  # refused before the logdir was made
