@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lamp_envs.cameras import front_camera, video_camera, wrist_camera
+from lamp_envs.checks import check_int
 from lamp_envs.robot import Panda
 from lamp_envs.room import Room
 from lamp_envs.sim import Simulator
@@ -53,9 +54,9 @@ class LampEnv(gym.Env):
             raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        _check_int("image_size", image_size, 16, 512)
-        _check_int("render_size", render_size, 16, 2048)
-        _check_int("substeps", substeps, 1, 10_000)
+        check_int("image_size", image_size, 16, 512)
+        check_int("render_size", render_size, 16, 2048)
+        check_int("substeps", substeps, 1, 10_000)
         # pybullet integrates any timestep and clips any displacement without complaint, and a
         # NaN would only surface as NaN states: refuse what cannot make sense here
         for name, value, high in (("timestep", timestep, 0.1), ("max_delta", max_delta, 1.0)):
@@ -145,13 +146,6 @@ class LampEnv(gym.Env):
         they are (``objects``: class names)."""
         info = {"is_success": bool(self._succeeded), **self.task.info()}
         return {key: _numpy_scalar(value) for key, value in info.items()}
-
-
-def _check_int(name: str, value: Any, low: int, high: int) -> None:
-    """``value`` is an integer (not a bool, a float or a string) in ``[low, high]``."""
-    integer = isinstance(value, int | np.integer) and not isinstance(value, bool)
-    if not integer or not low <= value <= high:
-        raise ValueError(f"{name} must be an integer from {low} to {high}, got {value!r}")
 
 
 def _numpy_scalar(value: Any) -> Any:

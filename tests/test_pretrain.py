@@ -79,6 +79,19 @@ def test_unknown_class_names_the_valid_ones():
         gym.make("LampPretrain-v0", object_classes=["dragon"])
 
 
+@pytest.mark.parametrize(
+    ("setting", "message"),
+    [  # 2.5 objects used to fail at the first reset; "mug" was read as classes m, u, g
+        ({"n_objects": 2.5}, "n_objects must be an integer from 1 to 6, got 2.5"),
+        ({"n_objects": 0}, "n_objects must be an integer from 1 to 6, got 0"),
+        ({"object_classes": "mug"}, "object_classes must be a list of names, got 'mug'"),
+    ],
+)
+def test_scene_settings_that_cannot_make_sense_are_refused(setting, message):
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        gym.make("LampPretrain-v0", **setting)
+
+
 @pytest.mark.parametrize("folder", ["missing", "empty"])
 def test_bad_texture_or_mesh_folder(tmp_path, folder):
     path = tmp_path / folder

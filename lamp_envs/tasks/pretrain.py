@@ -24,6 +24,7 @@ import os
 
 import numpy as np
 
+from lamp_envs.checks import check_int
 from lamp_envs.objects import ObjectInstance, ObjectLibrary, spawn_object
 from lamp_envs.randomization import DEFAULT_LOOK, SURFACES, LookSampler, SceneLook, TextureBank
 from lamp_envs.sim import yaw_quaternion
@@ -63,8 +64,9 @@ class Pretrain(Task):
         default_look_probability: float = 0.2,
         randomize_textures: bool = True,
     ):
-        if not 1 <= n_objects <= 6:
-            raise ValueError(f"n_objects must be between 1 and 6, got {n_objects}")
+        check_int("n_objects", n_objects, 1, 6)
+        if isinstance(object_classes, str):
+            raise ValueError(f"object_classes must be a list of names, got {object_classes!r}")
         classes = None if object_classes is None else tuple(object_classes)
         self.library = _library(
             classes, instances_per_class, None if shapenet_dir is None else str(shapenet_dir)
