@@ -14,7 +14,7 @@ import pytest
 import trimesh
 
 from lamp_envs import objects
-from lamp_envs.objects import OBJECT_CLASSES, ObjectInstance, ObjectLibrary, spawn_object
+from lamp_envs.objects import OBJECT_CLASSES, ObjectInstance, ObjectLibrary, shapenet, spawn_object
 
 GRIPPER_OPENING = 0.08
 FINGERTIP_DEPTH = 0.01  # fingertips reach this far below the grasp point
@@ -272,7 +272,7 @@ def _u_shape() -> trimesh.Trimesh:
 def test_concave_shapenet_model_is_decomposed_once(tmp_path: Path, force_vhacd: bool,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     if force_vhacd:
-        monkeypatch.setattr(objects, "_decompose_coacd", _raise)
+        monkeypatch.setattr(shapenet, "_decompose_coacd", _raise)
     _save_model(tmp_path, "03624134", "u", _u_shape())
     knife = next(i for i in ObjectLibrary(["knife"], 1, shapenet_dir=tmp_path).instances()
                  if i.key.startswith("shapenet"))
@@ -280,7 +280,7 @@ def test_concave_shapenet_model_is_decomposed_once(tmp_path: Path, force_vhacd: 
     # The pieces follow the staple instead of filling its gap as one hull would.
     volume = sum(p.volume for p in knife.collision_parts)
     assert volume < 0.85 * knife.visual.convex_hull.volume
-    monkeypatch.setattr(objects, "_decompose", _raise)  # the second load must hit the cache
+    monkeypatch.setattr(shapenet, "_decompose", _raise)  # the second load must hit the cache
     again = next(i for i in ObjectLibrary(["knife"], 1, shapenet_dir=tmp_path).instances()
                  if i.key.startswith("shapenet"))
     assert len(again.collision_parts) == len(knife.collision_parts)

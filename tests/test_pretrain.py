@@ -1,6 +1,7 @@
 """LampPretrain-v0: random objects, randomized looks, its info, bad input and no leaks."""
 
 import os
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -175,6 +176,8 @@ def test_making_and_closing_envs_leaves_no_python_objects_behind():
     tracemalloc.stop()
     # The objects' shapes (was 1.3 MiB here) and the room's boxes (was ~60 kB per env).
     ours = sum(
-        s.size_diff for s in grown if s.traceback[0].filename.endswith(("objects.py", "sim.py"))
+        s.size_diff for s in grown
+        if Path(s.traceback[0].filename).parent.name == "objects"
+        or s.traceback[0].filename.endswith("sim.py")
     )
     assert ours < 50_000, f"{ours / 2**20:.2f} MiB still allocated from lamp_envs' meshes"
