@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from lamp_agents.common.locks import LogdirInUse, check_run_logdir
+from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.experiment.driver import BACKENDS
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
@@ -167,6 +167,11 @@ def _draw(
 def _diagnose(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from lamp_agents.mwm.diagnostics import diagnose, save
 
+    kind = logdir_kind(args.logdir)
+    if kind not in (None, "mwm"):
+        what = "an experiment's logdir" if kind == "experiment" else f"a {kind} agent's run"
+        parser.error(f"{args.logdir} is {what}: lamp diagnose checks an MWM run's folder "
+                     "(lamp train / finetune --agent mwm)")  # fmt: skip
     try:
         diagnosis = diagnose(
             args.logdir, args.episodes, device=args.device,

@@ -86,3 +86,14 @@ def test_plotting_a_file_that_is_not_a_curve(logdirs, capsys):
     err = capsys.readouterr().err
     assert "model.zip is a file, not a run's folder or its curve.csv / metrics.csv" in err
     assert not (path / "curves.png").exists()
+
+
+@pytest.mark.parametrize("kind", ["experiment", "feature-sac"])
+def test_diagnose_names_what_the_folder_holds(kind, logdirs, capsys):
+    # it used to say "no MWM checkpoint at LOGDIR/checkpoint.pt"
+    path, files = logdirs[kind]
+    with pytest.raises(SystemExit):
+        main(["diagnose", str(path)])
+    what = "an experiment's logdir" if kind == "experiment" else "a feature-sac agent's run"
+    assert f"{path} is {what}: lamp diagnose checks an MWM run's folder" in capsys.readouterr().err
+    assert unchanged(path, files)
