@@ -263,28 +263,33 @@ def plot_runs(
     (from their ``config.json``) and step budget. Returns the PNG's path."""
     plt = _pyplot()
     runs = {f"{Path(d).resolve().parent.name}/{Path(d).name}": d for d in logdirs}
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    curves = {label: read_run_curves(logdir) for label, logdir in runs.items()}
+    with_episodes = any("return" in episodes for episodes, _ in curves.values())
+    # a panel of training episodes only where a run logs them (MWM does, feature-SAC not)
+    panels = 3 if with_episodes else 2
+    fig, axes = plt.subplots(1, panels, figsize=(13 * panels / 3 + 0.5 * (3 - panels), 3.6))
+    episode_ax, success_ax, return_ax = (axes if with_episodes else (None, *axes))
     envs, budget = set(), 0
     for label, logdir in runs.items():
         config = Path(logdir) / "config.json"
         if config.is_file():
             envs.add(json.loads(config.read_text()).get("env_id", ""))
-        episodes, evals = read_run_curves(logdir)
+        episodes, evals = curves[label]
         budget = max([budget, *(int(x) for c in (episodes, evals) for x in c.get("step", []))])
-        if "return" in episodes:
+        if "return" in episodes and episode_ax is not None:
             smooth = moving_average(episodes["return"], window)
-            (line,) = axes[0].plot(episodes["step"], smooth, label=label)
-            axes[0].plot(episodes["step"], episodes["return"], color=line.get_color(), alpha=0.2)
-        for ax, key in zip(axes[1:], ("success_rate", "return"), strict=True):
+            (line,) = episode_ax.plot(episodes["step"], smooth, label=label)
+            episode_ax.plot(episodes["step"], episodes["return"], color=line.get_color(), alpha=0.2)
+        for ax, key in zip((success_ax, return_ax), ("success_rate", "return"), strict=True):
             if key in evals:
                 ax.plot(evals["step"], evals[key], marker="o", label=label)
     names = (f"training episode return (mean of {window})", "evaluation success rate",
              "evaluation return")  # fmt: skip
-    for ax, name in zip(axes, names, strict=True):
+    for ax, name in zip(axes, names[3 - panels :], strict=True):
         ax.set_title(name, fontsize=10)
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
-    axes[1].set_ylim(-0.05, 1.05)
+    success_ax.set_ylim(-0.05, 1.05)
     labelled = [ax for ax in axes if ax.get_legend_handles_labels()[0]]
     if labelled:  # one legend, on the first panel with lines (a run may have no evaluations)
         labelled[0].legend(fontsize=8)
