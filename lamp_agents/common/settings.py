@@ -64,11 +64,15 @@ def parse_assignments(config_cls: type, assignments: Sequence[str]) -> dict[str,
     defaults = {f.name: f.default for f in dataclasses.fields(config_cls)}
     out: dict[str, Any] = {}
     nested: dict[str, list[str]] = {}
+    given: dict[str, str] = {}
     for assignment in assignments:
         name, sep, value = assignment.partition("=")
         name = name.strip()
         if not sep or not name:
             raise ValueError(f"--set takes FIELD=VALUE, got {assignment!r}")
+        if name in given:  # the last would win silently
+            raise ValueError(f"--set gives {name} twice ({given[name]!r}, {assignment!r})")
+        given[name] = assignment
         head, dot, rest = name.partition(".")
         if head not in names:
             raise ValueError(

@@ -52,3 +52,11 @@ def test_feature_sac_finetuning_takes_no_other_language_model(tmp_path, capsys) 
     err = refused([*argv, "--logdir", str(tmp_path / "ft"), "--reward-model", "r3m"], capsys)
     assert "embeds the instruction with its pretraining's language model (builtin" in err
     assert not (tmp_path / "ft").exists()
+
+
+def test_a_field_set_twice_is_refused(tmp_path, capsys) -> None:
+    # the last value used to win silently
+    argv = ["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "run")]
+    err = refused([*argv, "--set", "gamma=0.9", "batch_size=64", "gamma=0.95"], capsys)
+    assert "--set gives gamma twice ('gamma=0.9', 'gamma=0.95')" in err
+    assert not (tmp_path / "run").exists()
