@@ -24,9 +24,9 @@ from lamp_rewards.wrappers import (
     LANG_KEY,
     LanguageRewardWrapper,
     VectorLanguageRewardWrapper,
-    _RewardShaper,
     relabel_episode,
 )
+from lamp_rewards.wrappers.scoring import _RewardShaper
 
 EPISODE = 150
 PROMPTS = [f"instruction number {i}" for i in range(50)]
