@@ -127,7 +127,7 @@ def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
 def _plot(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """``lamp plot``: one experiment logdir (``--logdir``, or given alone), or run logdirs with
     their figure's options; an option the chosen kind does not take is refused, not dropped."""
-    from lamp_agents.plots import is_experiment_logdir
+    from lamp_agents.experiment.plots import is_experiment_logdir
 
     if args.logdir and args.logdirs:
         parser.error(f"give --logdir or logdirs, not both ({args.logdirs} would be ignored)")
@@ -149,7 +149,7 @@ def _draw(
 ) -> int:
     """An experiment logdir's summary, table and figures (``reps`` bootstrap samples per
     interval), or one figure of run logdirs."""
-    from lamp_agents.plots import is_experiment_logdir, plot_runs, report
+    from lamp_agents.experiment.plots import is_experiment_logdir, plot_runs, report
 
     try:
         if len(logdirs) == 1 and is_experiment_logdir(logdirs[0]):

@@ -131,7 +131,7 @@ def _training(episodes: dict[str, np.ndarray], parts: int = 4) -> list[str]:
 def runs_tables(folder: Path, reps: int = 2_000) -> str:
     """A row per run (differing settings, evaluations, training episodes), then per group of
     runs that differ only in seed, their final success: mean, bootstrap 95% CI, min–max."""
-    from lamp_agents.plots import bootstrap_band, read_run_curves
+    from lamp_agents.experiment.plots import bootstrap_band, read_run_curves
 
     sources = run_sources(folder)
     if not sources:

@@ -15,6 +15,7 @@ import torch
 from PIL import Image
 
 from lamp_agents.cli import main
+from lamp_agents.experiment.plots import moving_average
 from lamp_agents.mwm.actor_critic import TruncNormal, lambda_returns
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import load_into, read_checkpoint, save_checkpoint
@@ -22,7 +23,6 @@ from lamp_agents.mwm.config import get_config
 from lamp_agents.mwm.envs import lamp_spaces, make_eval_envs
 from lamp_agents.mwm.replay import Replay
 from lamp_agents.mwm.train import evaluate
-from lamp_agents.plots import moving_average
 from lamp_envs import instructions
 from lamp_rewards import load_reward_model
 from tests.deadlines import deadline

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lamp_agents.plots import BAND, _by_step, bootstrap_band
+from lamp_agents.experiment.plots import BAND, _by_step, bootstrap_band
 
 
 def test_bootstrap_band_brackets_the_mean_inside_the_values_range():
