@@ -73,7 +73,7 @@ def test_library_is_the_same_in_another_process() -> None:
             "ObjectLibrary(['jar'], 2, seed=1).instances())).hexdigest())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env=dict(os.environ, PYTHONHASHSEED="123",
-                                  PYTHONPATH=str(Path(__file__).parents[1])))
+                                  PYTHONPATH=str(Path(__file__).parents[2])))
     here = ObjectLibrary(["jar"], 2, seed=1).instances()
     expected = hashlib.sha256(b"".join(np.round(i.visual.vertices, 9).tobytes() for i in here))
     assert out.stdout.strip().splitlines()[-1] == expected.hexdigest()

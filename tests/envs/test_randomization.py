@@ -135,7 +135,7 @@ def test_bank_is_identical_in_another_process():
     code = ("import hashlib; from lamp_envs.randomization import TextureBank; b = TextureBank(); "
             "print(hashlib.sha1(b''.join(b.image(i).tobytes() for i in (0, 5, 64))).hexdigest())")
     env = {**os.environ, "PYTHONHASHSEED": "12345",
-           "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[1]), *sys.path])}
+           "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[2]), *sys.path])}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout.split()[-1]
     bank = TextureBank()
