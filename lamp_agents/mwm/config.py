@@ -228,40 +228,6 @@ PRESETS: dict[str, MWMConfig] = {
         eval_episodes=2,
         log_every=500,
     ),
-    # "small" on the frozen built-in frame tower instead of the MAE (one 128-d token per view):
-    # no MAE update, so the world model gets four times the updates (one every 5 env steps on
-    # 32 x 16 sequences).
-    "small-features": MWMConfig(
-        name="small-features",
-        image_size=64,
-        encoder="builtin",
-        wm_vit_embed_dim=64,
-        wm_vit_depth=1,
-        wm_vit_decoder_depth=1,
-        wm_token_readout=32,
-        rssm_hidden=256,
-        rssm_deter=256,
-        rssm_stoch=16,
-        rssm_discrete=16,
-        head_layers=(256, 256),
-        actor_layers=(256, 256),
-        critic_layers=(256, 256),
-        p2e_members=10,
-        p2e_layers=(256, 256),
-        rnd_embedding_dim=128,
-        rnd_hidden_dim=128,
-        rnd_optimizer=_SMALL_OPT,
-        prefill=600,
-        train_every=5,
-        batch=32,
-        length=16,
-        frame_chunk=0,
-        imag_chunk=0,
-        checkpoint_every=2_000,
-        eval_every=3_000,
-        eval_episodes=2,
-        log_every=500,
-    ),
     # For tests: 32 px, 4x4 tokens, widths of 16-32, seconds per hundred steps.
     "tiny": MWMConfig(
         name="tiny",
@@ -309,6 +275,15 @@ PRESETS: dict[str, MWMConfig] = {
         imag_chunk=0,
     ),
 }
+
+
+# "small" on the frozen built-in frame tower instead of the MAE (one 128-d token per view): no
+# MAE update, so the world model gets four times the updates (one every 5 env steps on 32 x 16
+# sequences); each view's token is read out to 32 dims.
+PRESETS["small-features"] = replace(
+    PRESETS["small"], name="small-features", encoder="builtin", wm_token_readout=32,
+    train_every=5, batch=32,
+)  # fmt: skip
 
 
 def get_config(preset: str = "paper", **overrides: Any) -> MWMConfig:
