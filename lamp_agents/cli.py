@@ -69,9 +69,11 @@ def device_name(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def _bootstrap_argument(parser: argparse.ArgumentParser) -> None:
+def _bootstrap_argument(
+    parser: argparse.ArgumentParser, default: int | None = BOOTSTRAP_REPS
+) -> None:
     parser.add_argument(
-        "--bootstrap-reps", type=positive_int, default=BOOTSTRAP_REPS, metavar="N",
+        "--bootstrap-reps", type=positive_int, default=default, metavar="N",
         help="bootstrap samples per 95%% interval of the summary and figures "
         f"(default {BOOTSTRAP_REPS}; fewer: faster, coarser intervals)",
     )  # fmt: skip
@@ -139,9 +141,12 @@ def _plot(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if options:
             parser.error(f"{logdirs[0]} is an experiment's logdir, whose figures take no "
                          f"{', '.join(options)} (those are for run logdirs)")  # fmt: skip
-        return _draw(logdirs, parser, args.bootstrap_reps)
+        return _draw(logdirs, parser, args.bootstrap_reps or BOOTSTRAP_REPS)
+    if args.bootstrap_reps is not None:
+        parser.error("--bootstrap-reps is for an experiment's logdir: a figure of run logdirs "
+                     "has no intervals")  # fmt: skip
     figure = {"out": "curves.png", "window": 5} | {k: v for k, v in figure.items() if v is not None}
-    return _draw(logdirs, parser, args.bootstrap_reps, **figure)
+    return _draw(logdirs, parser, BOOTSTRAP_REPS, **figure)
 
 
 def _draw(
@@ -373,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--window", type=positive_int, help="episodes per average (runs; default 5)"
     )
     plot.add_argument("--title", help="the runs' figure's title")
-    _bootstrap_argument(plot)
+    _bootstrap_argument(plot, default=None)
     plot.set_defaults(handler=lambda args: _plot(args, plot))
 
     diag = sub.add_parser(

@@ -40,6 +40,8 @@ def test_plot_options_that_its_logdirs_do_not_take(tmp_path, capsys) -> None:
     err = refused(["plot", str(experiment), "--out", "x.png", "--title", "t"], capsys)
     assert "whose figures take no --out, --title (those are for run logdirs)" in err
     assert sorted(p.name for p in experiment.iterdir()) == ["results.csv"]
+    err = refused(["plot", str(run), "--bootstrap-reps", "50", "--out", str(run / "c.png")], capsys)
+    assert "--bootstrap-reps is for an experiment's logdir" in err and not (run / "c.png").exists()
 
 
 def test_feature_sac_finetuning_takes_no_other_language_model(tmp_path, capsys) -> None:
