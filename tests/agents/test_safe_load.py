@@ -134,6 +134,16 @@ def test_files_that_are_not_models_or_do_not_fit_are_refused(ppo_zip, model, tmp
         load_into(wider, path)
 
 
+def test_a_ppo_whose_policy_kwargs_are_pickled_needs_them_given(model, tmp_path):
+    venv = make_instructed_venv("LampReachTarget-v0", model, env_kwargs={"image_size": 36})
+    kwargs = {"activation_fn": torch.nn.ReLU, "net_arch": [8]}  # a class: SB3 pickles them
+    PPO("MultiInputPolicy", venv, policy_kwargs=kwargs, **TINY_PPO).save(tmp_path / "m.zip")
+    with pytest.raises(ValueError, match="'policy_kwargs' is a pickled object, which lamp never"):
+        load_for_finetuning(tmp_path / "m.zip", venv)
+    loaded = load_for_finetuning(tmp_path / "m.zip", venv, policy_kwargs=kwargs)
+    assert loaded.policy.activation_fn is torch.nn.ReLU
+
+
 def test_lamp_finetune_runs_no_payload_of_a_pretraining(tmp_path, capsys):
     tiny = get_config("tiny", max_episode_steps=10, learning_starts=1)
     pre = tmp_path / "pre"
