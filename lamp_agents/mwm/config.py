@@ -277,12 +277,11 @@ PRESETS: dict[str, MWMConfig] = {
 }
 
 
-# "small" on the frozen built-in frame tower instead of the MAE (one 128-d token per view): no
-# MAE update, so the world model gets four times the updates (one every 5 env steps on 32 x 16
-# sequences); each view's token is read out to 32 dims.
+# "small" on the frozen built-in frame tower instead of the MAE (one 128-d token per view, read
+# out to 32 dims): no MAE step, and an update every 5 env steps instead of 10.
 PRESETS["small-features"] = replace(
     PRESETS["small"], name="small-features", encoder="builtin", wm_token_readout=32,
-    train_every=5, batch=32,
+    train_every=5,
 )  # fmt: skip
 
 
