@@ -16,18 +16,18 @@ its reason after every other run has finished.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
 from lamp_agents.common.devices import is_cuda
-from lamp_agents.experiment.driver import StepFile, pretrain_job, train_run, worker_setup
-from lamp_agents.experiment.grid import Pretraining, Run, start_order
+from lamp_agents.experiment.backends import Backend, run_units
+from lamp_agents.experiment.grid import Pretraining, Run
+from lamp_agents.experiment.units import AgentSpec, Unit, pretrain_job, train_run, worker_setup
 
 MAX_RETRIES = 2
-POLL_SECONDS = 0.5
 
 
 def _import_ray() -> Any:
@@ -64,64 +64,91 @@ def unit_resources(device: str, cluster: dict[str, float]) -> dict[str, float]:
     return {"num_cpus": 1, "num_gpus": 1}
 
 
+class RayBackend(Backend):
+    """Units as Ray tasks: ``address`` joins a running cluster, else a local Ray instance with
+    ``num_cpus`` CPUs is started (and stopped at the end). A run's task is submitted with its
+    pretraining's, which it waits for; a unit that still fails after ``max_retries`` retries of
+    a lost worker or node, or raises, is reported once every other unit has ended."""
+
+    chains = True
+
+    def __init__(
+        self,
+        spec: AgentSpec,
+        logdir: Path,
+        address: str | None = None,
+        num_cpus: int | None = None,
+        max_retries: int = MAX_RETRIES,
+    ) -> None:
+        self.spec, self.logdir, self.address = spec, logdir, address
+        self.num_cpus, self.max_retries = num_cpus, max_retries
+        self.ray: Any = None
+        self.started_here = False
+
+    def __enter__(self) -> RayBackend:
+        ray = self.ray = _import_ray()
+        self.started_here = not ray.is_initialized()
+        if self.started_here and self.address:
+            ray.init(address=self.address)
+        elif self.started_here:
+            # Ray runs its workers at niceness 15: on a machine doing anything else, a local
+            # instance's runs are starved; the runs are this process's point.
+            ray.init(
+                num_cpus=self.num_cpus, include_dashboard=False,
+                _system_config={"worker_niceness": 0},
+            )  # fmt: skip
+        try:
+            resources = unit_resources(self.spec.device, ray.cluster_resources())
+        except BaseException:
+            self.__exit__()
+            raise
+        remote = ray.remote(**resources, max_retries=self.max_retries)
+        self.pretrain, self.train = remote(_pretrain_task), remote(_train_task)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self.started_here:
+            self.ray.shutdown()
+
+    def submit(self, unit: Unit, after: Any = None) -> Any:
+        if isinstance(unit, Run):
+            return self.train.remote(self.spec, unit, str(self.logdir), after)
+        return self.pretrain.remote(self.spec, unit, str(self.logdir))
+
+    def wait(self, handles: list[Any], timeout: float) -> Iterable[Any]:
+        finished, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
+        return finished
+
+    def outcome(self, handle: Any) -> str | None:
+        try:
+            self.ray.get(handle)
+        except self.ray.exceptions.RayError as error:
+            return f"{type(error).__name__}: {error}"
+        return None
+
+    def failed(self, failures: list[str]) -> Exception:
+        return RuntimeError(
+            f"{len(failures)} unit(s) failed (after up to {self.max_retries} retries of a lost "
+            "worker or node); the others are recorded:\n" + "\n".join(failures)
+        )
+
+
 def run_on_ray(
-    spec: Any,
+    spec: AgentSpec,
     logdir: Path,
     waiting: dict[Pretraining, list[Run]],
     ready: list[Run],
     bar: tqdm,
     on_done: Callable[[Run], None],
-    step_files: Callable[[Pretraining | Run], Path],
+    step_files: Callable[[Unit], Path],
     address: str | None = None,
     num_cpus: int | None = None,
     max_retries: int = MAX_RETRIES,
 ) -> None:
     """Pretrain ``waiting``'s keys and train every run (``ready`` at once, the others after
-    their pretraining) as Ray tasks; ``address`` joins a running cluster, else a local Ray
-    instance with ``num_cpus`` CPUs is started (and stopped at the end)."""
-    ray = _import_ray()
-    started_here = not ray.is_initialized()
-    if started_here and address:
-        ray.init(address=address)
-    elif started_here:
-        # Ray runs its workers at niceness 15: on a machine doing anything else, a local
-        # instance's runs are starved; the runs are this process's point.
-        ray.init(num_cpus=num_cpus, include_dashboard=False, _system_config={"worker_niceness": 0})
-    try:
-        resources = unit_resources(spec.device, ray.cluster_resources())
-        pretrain = ray.remote(**resources, max_retries=max_retries)(_pretrain_task)
-        train = ray.remote(**resources, max_retries=max_retries)(_train_task)
-        pending: dict[Any, Pretraining | Run] = {}
-        for what in start_order(waiting, ready):
-            if isinstance(what, Run):
-                pending[train.remote(spec, what, str(logdir), None)] = what
-                continue
-            done = pretrain.remote(spec, what, str(logdir))
-            pending[done] = what
-            for run in waiting[what]:
-                pending[train.remote(spec, run, str(logdir), done)] = run
-        counted = [step_files(what) for what in pending.values()]
-        failures: list[str] = []
-        while pending:
-            finished, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
-            bar.update(sum(StepFile.read(path) for path in counted) - bar.n)
-            for ref in finished:
-                what = pending.pop(ref)
-                try:
-                    ray.get(ref)
-                except ray.exceptions.RayError as error:
-                    failures.append(f"{what.name}: {type(error).__name__}: {error}")
-                    continue
-                if isinstance(what, Run):
-                    on_done(what)
-        if failures:
-            raise RuntimeError(
-                f"{len(failures)} unit(s) failed (after up to {max_retries} retries of a lost "
-                "worker or node); the others are recorded:\n" + "\n".join(failures)
-            )
-    finally:
-        if started_here:
-            ray.shutdown()
+    their pretraining) as Ray tasks (:class:`RayBackend`)."""
+    with RayBackend(spec, logdir, address, num_cpus, max_retries) as backend:
+        run_units(backend, waiting, ready, bar, on_done, step_files)
 
 
-__all__ = ["MAX_RETRIES", "run_on_ray", "unit_resources"]
+__all__ = ["MAX_RETRIES", "RayBackend", "run_on_ray", "unit_resources"]

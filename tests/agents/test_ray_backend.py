@@ -80,7 +80,7 @@ def test_a_lost_node_s_run_is_retried_and_every_run_recorded_once(tmp_path):
     from ray.cluster_utils import Cluster
 
     from lamp_agents.experiment import get_preset, run_experiment
-    from lamp_agents.experiment.driver import STEPS_FILE
+    from lamp_agents.experiment.units import STEPS_FILE
 
     cluster = Cluster(
         initialize_head=True,
