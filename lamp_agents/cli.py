@@ -18,55 +18,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from lamp_agents.common.arguments import device_name, non_negative_int, positive_int, prompt_style
 from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.experiment.driver import BACKENDS
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
 from lamp_envs import PRETRAIN_ENV_ID
-from lamp_rewards import DEFAULT_PROMPT_STYLE, PROMPT_STYLES
+from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 DEFAULT_PRESET = "quick"
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer > 0 (a step budget, an episode length, an interval)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0 (a seed, a count that may be zero)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def prompt_style(text: str) -> int:
-    """argparse type: one of the paper's prompt styles (1-6)."""
-    value = non_negative_int(text)
-    if value not in PROMPT_STYLES:
-        styles = ", ".join(map(str, PROMPT_STYLES))
-        raise argparse.ArgumentTypeError(f"unknown prompt style {value}; valid styles: {styles}")
-    return value
-
-
-def device_name(text: str) -> str:
-    """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
-    from lamp_agents.common.devices import check_device
-
-    try:
-        return check_device(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _bootstrap_argument(

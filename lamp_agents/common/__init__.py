@@ -1,2 +1,2 @@
 """Pieces every agent and the experiment share: atomic file writes, logdir locks, devices,
-networks, episode videos and the ``--set`` settings parser."""
+networks, episode videos, the ``--set`` settings parser and the command line's argparse types."""

@@ -1,0 +1,52 @@
+"""argparse types of the ``lamp`` command line: each turns a word into a value, or says why it
+cannot (an ``ArgumentTypeError``, which argparse prints with the option's name)."""
+
+from __future__ import annotations
+
+import argparse
+
+from lamp_rewards import PROMPT_STYLES
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer > 0 (a step budget, an episode length, an interval)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0 (a seed, a count that may be zero)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def prompt_style(text: str) -> int:
+    """argparse type: one of the paper's prompt styles (1-6)."""
+    value = non_negative_int(text)
+    if value not in PROMPT_STYLES:
+        styles = ", ".join(map(str, PROMPT_STYLES))
+        raise argparse.ArgumentTypeError(f"unknown prompt style {value}; valid styles: {styles}")
+    return value
+
+
+def device_name(text: str) -> str:
+    """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
+    from lamp_agents.common.devices import check_device
+
+    try:
+        return check_device(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+__all__ = ["device_name", "non_negative_int", "positive_int", "prompt_style"]
