@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import lamp_envs
+from lamp_agents.common.settings import check_count
 from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 TASK_IDS = lamp_envs.TASK_ENV_IDS
@@ -190,6 +191,8 @@ def make_grid(
     check_choices("task", tasks, TASK_IDS)
     check_choices("prompt style", prompt_styles, PROMPT_STYLES)
     check_choices("reward model", reward_models, MODEL_LOADERS)
+    for seed in seeds:  # a negative one fails in a worker (gymnasium), 1.5 would become 1
+        check_count("seed", seed, least=0)
     arms, tasks, seeds = _unique(arms), _unique(tasks), _unique([int(s) for s in seeds])
     if not arms or not tasks or not seeds:
         raise ValueError("need at least one arm, one task and one seed")

@@ -252,6 +252,10 @@ def test_ppo_refuses_the_p2e_arm_before_anything_runs(tmp_path, capsys):
 def test_grid_counts_each_run_once_and_names_the_valid_arms():
     with pytest.raises(ValueError, match="valid: scratch, p2e, rnd, lamp, vlm"):
         make_grid(["lamp", "nope"], [TASK], [0])
+    # the Python API took these: -1 failed in a worker, 1.5 became seed 1
+    for seed, shown in ((-1, "-1"), (1.5, "1.5"), (True, "True")):
+        with pytest.raises(ValueError, match=f"^seed must be an integer >= 0, got {shown}$"):
+            make_grid(["scratch"], [TASK], [0, seed])
     grid = make_grid(["scratch", "lamp"], [TASK, TASK], [1, 1, 0], prompt_styles=[2, 6])
     assert [r.name for r in grid] == [
         f"scratch_{TASK}_seed1", f"lamp_{TASK}_seed1", f"lamp@style6_{TASK}_seed1",
