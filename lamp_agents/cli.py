@@ -18,7 +18,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from lamp_agents.common.arguments import device_name, non_negative_int, positive_int, prompt_style
+from lamp_agents.common.arguments import (
+    device_name,
+    non_negative_int,
+    positive_int,
+    prompt_style,
+    run_seed,
+)
 from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
 from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
 from lamp_agents.experiment.driver import BACKENDS
@@ -227,7 +233,7 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     )
     parser.add_argument("--steps", type=positive_int, default=steps, help="env steps in all")
     parser.add_argument("--logdir", required=True, help="the run's folder")
-    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--seed", type=run_seed, default=0)
     parser.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, cuda:1, ...")
     parser.add_argument(
         "--reward-model",
@@ -281,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the preset's)",
     )  # fmt: skip
     exp.add_argument("--arms", nargs="+", help=f"among {', '.join(ARMS)} (default: the preset's)")
-    exp.add_argument("--seeds", nargs="+", type=non_negative_int, help="(default: the preset's)")
+    exp.add_argument("--seeds", nargs="+", type=run_seed, help="(default: the preset's)")
     exp.add_argument(
         "--prompt-styles", nargs="+", type=prompt_style, default=[DEFAULT_PROMPT_STYLE],
         help="Figure 6: e.g. 1 2 6",

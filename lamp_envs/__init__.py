@@ -1,6 +1,7 @@
 """lamp_envs: fast, headless pybullet Franka Panda envs for language reward modulated pretraining.
 
-Importing the package registers every env id in :data:`ENV_IDS` with Gymnasium.
+Importing the package registers every env id in :data:`ENV_IDS` with Gymnasium. Which reset
+seeds training, evaluation and held-out episodes use: :mod:`lamp_envs.seeds`.
 """
 
 from __future__ import annotations

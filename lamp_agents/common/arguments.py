@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from lamp_envs.seeds import check_run_seed
 from lamp_rewards import PROMPT_STYLES
 
 
@@ -20,7 +21,7 @@ def positive_int(text: str) -> int:
 
 
 def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0 (a seed, a count that may be zero)."""
+    """argparse type: an integer >= 0 (a count that may be zero)."""
     try:
         value = int(text)
     except ValueError:
@@ -28,6 +29,14 @@ def non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
     return value
+
+
+def run_seed(text: str) -> int:
+    """argparse type: a run's seed, one of ``lamp_envs.seeds.RUN_SEEDS``."""
+    try:
+        return check_run_seed(non_negative_int(text))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def prompt_style(text: str) -> int:
@@ -49,4 +58,4 @@ def device_name(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-__all__ = ["device_name", "non_negative_int", "positive_int", "prompt_style"]
+__all__ = ["device_name", "non_negative_int", "positive_int", "prompt_style", "run_seed"]

@@ -26,6 +26,7 @@ from typing import Any
 
 import lamp_envs
 from lamp_agents.common.settings import check_count
+from lamp_envs.seeds import check_run_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 TASK_IDS = lamp_envs.TASK_ENV_IDS
@@ -193,7 +194,8 @@ def make_grid(
     check_choices("reward model", reward_models, MODEL_LOADERS)
     for seed in seeds:  # a negative one fails in a worker (gymnasium), 1.5 would become 1
         check_count("seed", seed, least=0)
-    arms, tasks, seeds = _unique(arms), _unique(tasks), _unique([int(s) for s in seeds])
+    arms, tasks = _unique(arms), _unique(tasks)
+    seeds = _unique([check_run_seed(int(s)) for s in seeds])
     if not arms or not tasks or not seeds:
         raise ValueError("need at least one arm, one task and one seed")
     runs = []

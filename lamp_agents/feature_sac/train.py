@@ -35,7 +35,6 @@ from lamp_agents.feature_sac.update import FeatureSAC
 from lamp_agents.sb3.action_repeat import repeat_wrapper
 from lamp_agents.sb3.evaluation import (
     CURVE_FILE,
-    EVAL_SEED_BASE,
     EvaluationCallback,
     evaluate,
     progress_bar,
@@ -44,6 +43,7 @@ from lamp_agents.sb3.finetune import linear_probe_critic, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_agents.sb3.safe_load import load_into
+from lamp_envs.seeds import EVAL_SEED_BASE
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 MODEL_FILE = "model.zip"

@@ -43,9 +43,9 @@ from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkp
 from lamp_agents.mwm.envs import lamp_spaces, make_env
 from lamp_agents.mwm.replay import EpisodeRecorder, Replay, saved_episodes
 from lamp_agents.mwm.world_model import RSSM
+from lamp_envs.seeds import HELD_OUT_SEED, held_out_seed
 from lamp_rewards import RewardModel, load_reward_model
 
-HELD_OUT_SEED = 3 * 10**9  # above every training (seed * 1e5 + i) and evaluation (2e9 + i) seed
 SATURATED = 0.95  # |action| above this counts as at the bound
 HISTOGRAM_BINS = 20
 PROBE_EPISODES = 60  # the run's last episodes that the probes see
@@ -139,7 +139,7 @@ def expert_episodes(
     expert, recorder, out = lamp_envs.make_expert(env), EpisodeRecorder(), []
     try:
         for index in range(episodes):
-            obs, info = env.reset(seed=HELD_OUT_SEED + index)
+            obs, info = env.reset(seed=held_out_seed(index))
             recorder.reset(obs, info)
             episode = None
             while episode is None:

@@ -12,8 +12,8 @@ A logdir holds::
 Env steps are counted from the replay: every finished episode is on disk before anything else
 happens, so a killed run restarts at its last finished episode with the weights of its last
 checkpoint, and ends at the same step count (the first episode end at or past ``steps``) with
-no episode lost. Each episode's env seed is ``seed * 100_000 + episode index``, so a resumed
-run meets the same scenes.
+no episode lost. Episode ``k`` is reset to ``lamp_envs.seeds.training_episode_seed(seed, k)``,
+so a resumed run meets the same scenes.
 """
 
 from __future__ import annotations
@@ -44,11 +44,10 @@ from lamp_agents.mwm.checkpoint import (
 from lamp_agents.mwm.config import MWMConfig, config_to_dict
 from lamp_agents.mwm.envs import make_env, make_eval_envs
 from lamp_agents.mwm.replay import EpisodeRecorder, Replay, VLMRelabeler
-from lamp_agents.sb3.evaluation import EVAL_SEED_BASE  # the layouts every agent evaluates on
+from lamp_envs.seeds import EVAL_SEED_BASE, check_run_seed, training_episode_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel, load_reward_model
 
 CHECKPOINT = "checkpoint.pt"
-EPISODE_SEED_STRIDE = 100_000
 
 
 @dataclass
@@ -173,7 +172,7 @@ def train(
                         replay=replay.state_dict(), **(extra_state or {}))
 
     while env_steps < steps:
-        obs, info = env.reset(seed=seed * EPISODE_SEED_STRIDE + replay.num_episodes)
+        obs, info = env.reset(seed=training_episode_seed(seed, replay.num_episodes))
         recorder.reset(obs, info)
         state: PolicyState = None
         episode = None
@@ -316,6 +315,7 @@ def pretrain(
     progress: bool = True,
 ) -> RunResult:
     """Language-conditioned pretraining with VLM-relabelled episodes (see the module docs)."""
+    seed = check_run_seed(seed)
     with hold_logdir(logdir) as logdir:  # one process per logdir
         torch.manual_seed(seed)
         model = load_reward_model() if reward_model is None else reward_model
@@ -348,6 +348,7 @@ def train_from_scratch(
     if env_id not in lamp_envs.TASK_ENV_IDS:
         tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
         raise ValueError(f"{env_id!r} is not a downstream task: {tasks}")
+    seed = check_run_seed(seed)
     with hold_logdir(logdir) as logdir:  # one process per logdir
         torch.manual_seed(seed)
         model = load_reward_model() if reward_model is None else reward_model
@@ -401,6 +402,7 @@ def finetune(
     config is the checkpoint's (``preset``, if given, must be its name; ``overrides`` change
     fields such as the schedule). A logdir that already holds a finetuning checkpoint resumes
     from it instead."""
+    seed = check_run_seed(seed)
     with hold_logdir(logdir) as logdir:  # one process per logdir
         torch.manual_seed(seed)
         state = read_checkpoint(checkpoint)

@@ -1,8 +1,9 @@
 """Greedy evaluation of SB3 agents on layouts no training episode used, as callbacks that
 write one ``curve.csv`` row per evaluation, and a progress bar; shared by every SB3 agent.
 
-Evaluation layouts are reset seeds ``EVAL_SEED_BASE + i``, far above any training env's
-(training envs are seeded ``seed + rank`` once, then draw layouts from their own generator).
+Evaluation layouts are reset seeds ``EVAL_SEED_BASE + i`` (:mod:`lamp_envs.seeds`), outside
+every training env's (training envs are seeded ``seed + rank`` once, then draw layouts from
+their own generator).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm import tqdm
 
-EVAL_SEED_BASE = 2_000_000_000
+from lamp_envs.seeds import EVAL_SEED_BASE
+
 CURVE_FILE = "curve.csv"
 CURVE_COLUMNS = ("step", "success_rate", "return", "eval_return", "seconds")
 

@@ -20,10 +20,11 @@ from stable_baselines3.common.vec_env import VecEnv
 import lamp_envs
 from lamp_agents.common.files import replacing
 from lamp_agents.common.settings import SideBySideEvaluation, check_finite, check_positive
-from lamp_agents.sb3.evaluation import CURVE_FILE, EVAL_SEED_BASE, EvaluationCallback
+from lamp_agents.sb3.evaluation import CURVE_FILE, EvaluationCallback
 from lamp_agents.sb3.finetune import finetune, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
+from lamp_envs.seeds import EVAL_SEED_BASE, check_run_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
 
 MODEL_FILE = "model.zip"
@@ -122,6 +123,7 @@ def pretrain(
 ) -> PPO:  # fmt: skip
     """PPO on ``alpha * r_RND + (1 - alpha) * r_LAMP``; evaluations log the pretraining env's
     reach-and-grasp return on unseen scenes."""
+    seed = check_run_seed(seed)
     if novelty != "rnd" and alpha > 0:
         raise ValueError(f"PPO's novelty is RND only, got {novelty!r}")
     env_kwargs = {"max_episode_steps": config.max_episode_steps}
@@ -148,6 +150,7 @@ def train(
 ) -> PPO:  # fmt: skip
     """From scratch (every part trained), or finetuning ``pretrained`` (its ``model.zip``) with
     the critic's body frozen, conditioned on the task's first instruction."""
+    seed = check_run_seed(seed)
     eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_sub_envs)
     if pretrained is None:
         agent = PPO(

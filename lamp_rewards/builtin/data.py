@@ -10,9 +10,10 @@ Every episode is rendered by the suite itself (64 x 64 front camera) and kept ev
   statement forms) about the grasped object's synonyms, its distractors the same about the other
   objects in the scene. Random-action episodes fail a sentence about a random scene object.
 
-Seeds: episode ``i`` of env ``k`` of kind ``kind`` (0 expert, 1 random) uses
-``seed * TRAIN_SEED_STRIDE + k * 10_000 + kind * 5_000 + i``; held-out evaluation episodes use
-``EVAL_SEED_BASE + k * 10_000 + i`` (disjoint for any ``seed < 1000``).
+Seeds (:mod:`lamp_envs.seeds`): episode ``i`` of env ``k`` of kind ``kind`` (0 expert, 1
+random) is reset to ``reward_data_seed(seed, k, kind, i)``, in ``REWARD_DATA_TRAINING_SEEDS``;
+the held-out evaluation episodes to ``reward_data_eval_seed(k, i)``, in
+``REWARD_DATA_EVALUATION_SEEDS``, disjoint from it and from the agents' evaluation layouts.
 
 One compressed ``.npz`` shard per env id. ``python -m lamp_rewards.builtin.data --out DIR``.
 """
@@ -30,6 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 import lamp_envs
+from lamp_envs.seeds import check_run_seed, reward_data_eval_seed, reward_data_seed
 from lamp_rewards.prompts import RELEVANT_VERBS, SYNONYMS, fill_template
 
 PRETRAIN_ID = lamp_envs.PRETRAIN_ENV_ID
@@ -39,8 +41,6 @@ FRAME_STRIDE = 3
 HOLD_STEPS = 12  # steps kept after the first success: the goal state, briefly held
 RANDOM_STEPS = (30, 90)  # length range of random-action episodes (experts take ~10-60 steps)
 SENTENCES_PER_OBJECT = 8
-TRAIN_SEED_STRIDE = 1_000_000
-EVAL_SEED_BASE = 1_000_000_000
 
 
 @dataclass
@@ -67,11 +67,11 @@ def object_sentences(object_class: str, rng: np.random.Generator, n: int) -> lis
 
 
 def train_seed(seed: int, env_id: str, kind: int, index: int) -> int:
-    return seed * TRAIN_SEED_STRIDE + ALL_IDS.index(env_id) * 10_000 + kind * 5_000 + index
+    return reward_data_seed(seed, ALL_IDS.index(env_id), kind, index)
 
 
 def eval_seed(env_id: str, index: int) -> int:
-    return EVAL_SEED_BASE + ALL_IDS.index(env_id) * 10_000 + index
+    return reward_data_eval_seed(ALL_IDS.index(env_id), index)
 
 
 def rollout(
@@ -223,6 +223,7 @@ def generate(
     progress: bool = True,
 ) -> list[Path]:
     """Write one shard per env id into ``out``; returns their paths."""
+    check_run_seed(seed)
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     counts = {

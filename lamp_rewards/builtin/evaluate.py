@@ -1,6 +1,6 @@
 """Held-out evaluation of a reward model on the downstream tasks, and a figure like LAMP's Fig. 3.
 
-Episodes use the evaluation seeds ``EVAL_SEED_BASE + k * 10_000 + i`` (see
+Episodes use the evaluation seeds ``reward_data_eval_seed(k, i)`` (:mod:`lamp_envs.seeds`, see
 :mod:`lamp_rewards.builtin.data`), never used for training data. Every step is scored; the expert
 runs until ``HOLD_STEPS`` after its first success, as in the training data. Per task:
 
