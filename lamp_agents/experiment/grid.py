@@ -76,18 +76,18 @@ class ExperimentConfig:
 
 
 PRESETS: dict[str, ExperimentConfig] = {
-    # For tests: seconds per run.
+    # For tests: the smallest budgets, two evaluations per run.
     "tiny": ExperimentConfig(
         name="tiny", pretrain_steps=60, finetune_steps=60, eval_every=30, eval_episodes=2,
         max_episode_steps=15, agent_preset="tiny",
     ),
-    # The README's main job: Figure 5's three arms on one task and seed, in minutes.
+    # Figure 5's three arms on one task and seed (the README's first experiment).
     "quick": ExperimentConfig(
         name="quick", pretrain_steps=2_000, finetune_steps=8_000, eval_every=2_000,
         arms=("scratch", "p2e", "lamp"),
     ),
-    # Two tasks x three seeds x four arms, the envs' 150-step episodes, sized for 2 workers on a
-    # 2-core CPU (33 units; its measured run: docs/results/small_experiment.md).
+    # Two tasks x three seeds x four arms, the envs' 150-step episodes: 33 units, for 2 workers
+    # (its run and timings: docs/results/small_experiment.md).
     "small": ExperimentConfig(
         name="small", pretrain_steps=3_000, finetune_steps=8_000, eval_every=2_000,
         tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
@@ -98,8 +98,8 @@ PRESETS: dict[str, ExperimentConfig] = {
         name="table", pretrain_steps=1, finetune_steps=20_000, eval_every=5_000,
         tasks=TASK_IDS, seeds=(0, 1, 2), arms=("scratch",),
     ),
-    # The paper's budgets (Figure 5: 1M pretraining... its finetuning axes end near 100k-500k
-    # steps) on all eight tasks and three seeds: for a GPU and days of compute.
+    # The paper's budgets (Figure 5: 1M pretraining steps; its finetuning axes end near
+    # 100k-500k steps) on all eight tasks and three seeds, for GPUs.
     "paper": ExperimentConfig(
         name="paper", pretrain_steps=1_000_000, finetune_steps=500_000, eval_every=10_000,
         tasks=TASK_IDS, seeds=(0, 1, 2),

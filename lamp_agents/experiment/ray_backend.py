@@ -91,8 +91,8 @@ class RayBackend(Backend):
         if self.started_here and self.address:
             ray.init(address=self.address)
         elif self.started_here:
-            # Ray runs its workers at niceness 15: on a machine doing anything else, a local
-            # instance's runs are starved; the runs are this process's point.
+            # Ray runs its workers at niceness 15; a local instance's run at 0, as the local
+            # backend's workers do.
             ray.init(
                 num_cpus=self.num_cpus, include_dashboard=False,
                 _system_config={"worker_niceness": 0},

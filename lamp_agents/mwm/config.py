@@ -123,7 +123,7 @@ class MWMConfig(SideBySideEvaluation):
     # GB-sized temporaries cost more in page faults than in arithmetic (benchmarks/agent_speed.py).
     frame_chunk: int = 64
     imag_chunk: int = 128
-    compile: bool = False  # torch.compile the big networks (GPU; minutes to start on a CPU)
+    compile: bool = False  # torch.compile the big networks (for a GPU)
 
     def __post_init__(self) -> None:
         """Refuse values that would fail much later, inside a network or a loop (a ``--set``
@@ -187,9 +187,9 @@ _SMALL_OPT = OptimizerConfig(lr=3e-4, warmup=200)
 
 PRESETS: dict[str, MWMConfig] = {
     "paper": MWMConfig(),
-    # Trains on a 2-core CPU: 64 px in 16 px patches (4x4 tokens per view: the frozen MAE's
-    # features of every replayed frame are most of an update's cost), narrow networks, one
-    # update every 10 env steps on 16 x 16 sequences.
+    # For a CPU: 64 px in 16 px patches (4x4 tokens per view, so few tokens of every replayed
+    # frame for the frozen MAE to encode), narrow networks, one update every 10 env steps on
+    # 16 x 16 sequences (its speed: docs/results/performance.md).
     "small": MWMConfig(
         name="small",
         image_size=64,
@@ -228,7 +228,7 @@ PRESETS: dict[str, MWMConfig] = {
         eval_episodes=2,
         log_every=500,
     ),
-    # For tests: 32 px, 4x4 tokens, widths of 16-32, seconds per hundred steps.
+    # For tests: 32 px, 4x4 tokens, widths of 16-32.
     "tiny": MWMConfig(
         name="tiny",
         image_size=32,

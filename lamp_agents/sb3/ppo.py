@@ -2,7 +2,7 @@
 from-scratch or finetuned task training, each evaluated greedily on held-out layouts.
 
 The baseline the package started with, kept for comparison: PPO's conv encoder trains from
-pixels, so at laptop budgets it learns far less than feature-SAC (README).
+pixels, where feature-SAC's encoder is frozen.
 """
 
 from __future__ import annotations
