@@ -16,14 +16,12 @@ its reason after every other run has finished.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from tqdm.auto import tqdm
-
 from lamp_agents.common.devices import is_cuda
-from lamp_agents.experiment.backends import Backend, run_units
+from lamp_agents.experiment.backends import Backend
 from lamp_agents.experiment.grid import Pretraining, Run
 from lamp_agents.experiment.units import AgentSpec, Unit, pretrain_job, train_run, worker_setup
 
@@ -133,22 +131,4 @@ class RayBackend(Backend):
         )
 
 
-def run_on_ray(
-    spec: AgentSpec,
-    logdir: Path,
-    waiting: dict[Pretraining, list[Run]],
-    ready: list[Run],
-    bar: tqdm,
-    on_done: Callable[[Run], None],
-    step_files: Callable[[Unit], Path],
-    address: str | None = None,
-    num_cpus: int | None = None,
-    max_retries: int = MAX_RETRIES,
-) -> None:
-    """Pretrain ``waiting``'s keys and train every run (``ready`` at once, the others after
-    their pretraining) as Ray tasks (:class:`RayBackend`)."""
-    with RayBackend(spec, logdir, address, num_cpus, max_retries) as backend:
-        run_units(backend, waiting, ready, bar, on_done, step_files)
-
-
-__all__ = ["MAX_RETRIES", "RayBackend", "run_on_ray", "unit_resources"]
+__all__ = ["MAX_RETRIES", "RayBackend", "unit_resources"]
