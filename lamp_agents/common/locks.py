@@ -30,15 +30,22 @@ def lock(file: IO[str], mode: int, waiting: str | None = None) -> None:
         fcntl.flock(file, mode)
 
 
+# What marks a lamp experiment's logdir (lamp_agents.experiment.storage writes them): its
+# driver's lock, or its runs' tables.
+DRIVER_LOCK, RESULTS_FILE, DONE_FILE = ".driver.lock", "results.csv", "runs_done.csv"
 # Files only one agent's run leaves in its logdir (a feature-SAC run's config.json names it).
 RUN_FILES = (("mwm", ("checkpoint.pt", "metrics.csv")), ("feature-sac", ("model.zip",)))
+
+
+def is_experiment_logdir(path: str | Path) -> bool:
+    """Whether ``path`` is a ``lamp experiment`` logdir (begun: its driver's lock; or its runs'
+    tables)."""
+    return any((Path(path) / name).is_file() for name in (DRIVER_LOCK, RESULTS_FILE, DONE_FILE))
 
 
 def logdir_kind(logdir: str | Path) -> str | None:
     """What a folder holds: ``"experiment"``, an agent's run (``"feature-sac"``, ``"mwm"``), or
     ``None`` (nothing of lamp's)."""
-    from lamp_agents.experiment.storage import is_experiment_logdir  # it imports this module
-
     logdir = Path(logdir)
     if is_experiment_logdir(logdir):
         return "experiment"
@@ -86,4 +93,15 @@ def hold_logdir(logdir: str | Path) -> Iterator[Path]:
         yield logdir
 
 
-__all__ = ["LOCK_FILE", "LogdirInUse", "check_run_logdir", "hold_logdir", "lock", "logdir_kind"]
+__all__ = [
+    "DONE_FILE",
+    "DRIVER_LOCK",
+    "LOCK_FILE",
+    "RESULTS_FILE",
+    "LogdirInUse",
+    "check_run_logdir",
+    "hold_logdir",
+    "is_experiment_logdir",
+    "lock",
+    "logdir_kind",
+]

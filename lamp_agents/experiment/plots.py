@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from lamp_agents.common.locks import is_experiment_logdir
 from lamp_agents.experiment.stats import (
     BOOTSTRAP_REPS,
     Curves,
@@ -35,7 +36,7 @@ from lamp_agents.experiment.stats import (
     score_matrices,
     summary_table,
 )
-from lamp_agents.experiment.storage import is_experiment_logdir, read_rows
+from lamp_agents.experiment.storage import read_rows
 
 TABLE_FILE = "final_success.md"
 

@@ -23,12 +23,12 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-from lamp_agents.common.locks import lock
+from lamp_agents.common.locks import DONE_FILE, DRIVER_LOCK, RESULTS_FILE, lock
 
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
-RESULTS_FILE, DONE_FILE, CONFIG_FILE = "results.csv", "runs_done.csv", "config.json"
-DRIVER_LOCK, WORKER_LOCK, RECORD_LOCK = ".driver.lock", ".workers.lock", ".record.lock"
+CONFIG_FILE = "config.json"
+WORKER_LOCK, RECORD_LOCK = ".workers.lock", ".record.lock"
 
 
 def append_rows(path: Path, columns: Sequence[str], rows: Sequence[dict[str, Any]]) -> None:
@@ -100,12 +100,6 @@ def _rewrite_results(logdir: Path, keep: Callable[[dict[str, str]], bool]) -> in
             writer.writerows(kept)
         os.replace(tmp, path)
     return len(rows) - len(kept)
-
-
-def is_experiment_logdir(path: str | Path) -> bool:
-    """Whether ``path`` is a ``lamp experiment`` logdir (begun: its driver's lock; or its runs'
-    tables)."""
-    return any((Path(path) / name).is_file() for name in (DRIVER_LOCK, RESULTS_FILE, DONE_FILE))
 
 
 def claim_config(logdir: Path, settings: dict[str, Any]) -> None:
