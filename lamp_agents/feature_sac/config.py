@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-from lamp_agents.common.settings import SideBySideEvaluation
+from lamp_agents.common.settings import SideBySideEvaluation, check_finite
 
 NOVELTIES = ("p2e", "rnd")
 # "probe": the paper's linear probe, bodies frozen under fresh output layers; "bodies": bodies
@@ -57,6 +57,7 @@ class FeatureSACConfig(SideBySideEvaluation):
 
     def __post_init__(self) -> None:
         """Refuse values SB3 would take and fail on much later (or silently misuse)."""
+        check_finite(self)
         positive = ("lang_dim", "buffer_size", "batch_size", "train_freq", "gradient_steps",
                     "n_envs", "max_episode_steps", "eval_episodes", "eval_envs",
                     "novelty_members", "n_steps", "action_repeat")  # fmt: skip

@@ -1,12 +1,14 @@
 """Training the feature-SAC agent: from scratch on a task, LAMP pretraining, and finetuning,
 each with greedy evaluation on held-out layouts.
 
-The agent is stable-baselines3's SAC with its ``MultiInputPolicy`` on
+The agent is stable-baselines3's SAC (:class:`~lamp_agents.feature_sac.update.FeatureSAC`,
+the same update with less work, and
+:class:`~lamp_agents.feature_sac.policy.FeatureSACPolicy`) on
 ``{features, state, lang_embedding}``: the frozen features of both camera views
 (:class:`~lamp_agents.feature_sac.features.FrozenFeatureVecEnv`), the 10-D proprio and an
 instruction's text embedding. A logdir holds ``config.json`` (the agent's config and the run's
-settings), ``curve.csv`` (one row per evaluation) and ``model.zip`` (the SB3 agent; SB3 files
-are pickles: load only your own).
+settings), ``curve.csv`` (one row per evaluation) and ``model.zip`` (the SB3 agent's file, read
+back with :func:`lamp_agents.sb3.safe_load.load_into`, which runs no code from it).
 """
 
 from __future__ import annotations

@@ -322,3 +322,9 @@ def test_runs_saved_with_critic_probe_read_as_the_protocol_it_meant(tmp_path, pr
     saved = {"agent": "feature-sac", "kind": "pretrain", "config": {"critic_probe": probe}}
     (tmp_path / "config.json").write_text(json.dumps(saved))
     assert train.read_run(tmp_path)["config"].finetune_critic == protocol
+
+
+@pytest.mark.parametrize("field", ["learning_rate", "ent_coef", "success_fraction", "tau"])
+def test_config_values_that_are_not_finite_are_refused_in_python_too(field):
+    with pytest.raises(ValueError, match="finite"):
+        get_config("default", **{field: float("nan") if field == "tau" else float("inf")})
