@@ -44,7 +44,7 @@ from lamp_agents.sb3.evaluation import (
 from lamp_agents.sb3.finetune import linear_probe_critic, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
-from lamp_agents.sb3.safe_load import load_into
+from lamp_agents.sb3.safe_load import load_into, read_model
 from lamp_envs.seeds import EVAL_SEED_BASE
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
@@ -353,11 +353,12 @@ def finetune(
         raise ValueError(f"{pretrained} is a {saved['kind']} run, not a pretraining")
     if not (pretrained / MODEL_FILE).is_file():
         raise FileNotFoundError(f"{pretrained} has no {MODEL_FILE}: its pretraining did not end")
+    model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
     config = replace(saved["config"], **overrides)
     models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
     if instruction is None and tune_instruction > 1:
         probe = make_task_venv(env_id, config, models, seed)
-        agent = load_into(new_agent(config, probe, seed, device), pretrained / MODEL_FILE)
+        agent = load_into(new_agent(config, probe, seed, device), model_file)
         instruction, _ = choose_instruction(agent, env_id, config, models, tune_instruction, seed)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
     with _run_dir(
@@ -365,7 +366,7 @@ def finetune(
         instruction=instruction, pretrained=str(pretrained), **models.settings,
     ) as logdir:  # fmt: skip
         venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
-        agent = load_into(new_agent(config, venv, seed, device), pretrained / MODEL_FILE)
+        agent = load_into(new_agent(config, venv, seed, device), model_file)
         start_finetuning(agent, config.finetune_critic, config.critic_warmup)
         agent.set_random_seed(seed)
         eval_venv = make_task_venv(

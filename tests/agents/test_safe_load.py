@@ -167,3 +167,13 @@ def test_lamp_finetune_runs_no_payload_of_a_pretraining(tmp_path, capsys):
     assert error.value.code == 2 and not marker.exists()
     assert "its policy.pth holds more than tensors" in capsys.readouterr().err
     assert not (tmp_path / "ft2").exists()  # refused before the logdir was made
+
+
+def test_the_python_finetune_refuses_a_bad_model_file_before_making_its_logdir(tmp_path):
+    tiny = get_config("tiny", max_episode_steps=10, learning_starts=1)
+    pre = tmp_path / "pre"
+    train.pretrain(tiny, 2, pre, eval_every=10_000, progress=False)
+    replace_entry(pre / train.MODEL_FILE, "policy.pth", {"weight": Payload(tmp_path / "marker")})
+    with pytest.raises(ValueError, match="holds more than tensors"):
+        train.finetune(pre, "LampReachTarget-v0", 2, tmp_path / "ft", progress=False)
+    assert not (tmp_path / "ft").exists() and not (tmp_path / "marker").exists()
