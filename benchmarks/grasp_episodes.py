@@ -23,7 +23,8 @@ from lamp_agents.sb3.safe_load import load_into
 
 
 def episode(agent, venv, seed: int) -> dict[str, np.ndarray]:
-    """One greedy episode on layout ``seed``: per agent step, grasped, lift, tip z, gripper."""
+    """One greedy episode on layout ``seed``: per agent step but the last (after which the env
+    resets), grasped, lift, tip z, gripper; and the episode's return and success."""
     env = venv.envs[0]
     task = env.unwrapped.task
     venv.seed(seed)
@@ -34,11 +35,14 @@ def episode(agent, venv, seed: int) -> dict[str, np.ndarray]:
         action, _ = agent.predict(obs, deterministic=True)
         obs, reward, dones, infos = venv.step(action)
         done = bool(dones[0])
+        if done:  # the env has already reset to the next layout: its state is not this episode's
+            break
         trace["grasped"].append(float(task.grasped(task.item)))
         trace["lift"].append(task.lifted())
         trace["tip_z"].append(float(task.tip()[2]))
         trace["open"].append(float(action[0][3] > 0))
         trace["reward"].append(float(reward[0]))
+    trace["return"] = [sum(trace["reward"]) + float(reward[0])]
     trace["success"] = [float(infos[0].get("is_success", False))]
     return {k: np.asarray(v) for k, v in trace.items()}
 
@@ -58,6 +62,7 @@ def main() -> None:
     agent = load_into(train.new_agent(config, venv, 0), args.logdir / train.MODEL_FILE)
     traces = [episode(agent, venv, EVAL_SEED_BASE + i) for i in range(args.episodes)]
     print(f"{args.logdir} ({saved['env_id']}), {args.episodes} greedy episodes on held-out layouts")
+    print(f"agent steps of {config.action_repeat} env step(s) each")
     print("layout  success  steps held  first grasp  max lift (cm)  max tip z (m)  gripper flips"
           "  return")  # fmt: skip
     for i, t in enumerate(traces):
@@ -66,7 +71,7 @@ def main() -> None:
         flips = int(np.abs(np.diff(t["open"])).sum())
         print(f"{i:6d}  {t['success'][0]:7.0f}  {len(held):10d}  {first:>11s}  "
               f"{100 * t['lift'].max():13.1f}  {t['tip_z'].max():13.3f}  {flips:13d}  "
-              f"{t['reward'].sum():6.1f}")  # fmt: skip
+              f"{t['return'][0]:6.1f}")  # fmt: skip
     if args.figure:
         import matplotlib
 
