@@ -57,6 +57,7 @@ nav:
       - The small grid: results/small_experiment.md
       - Small grid, critics trained: results/small_critics_trained.md
       - feature-SAC on eight tasks: results/feature_sac_table.md
+      - Grasping levers: results/grasping.md
       - Fewer updates per step: results/quick_train_freq.md
       - MWM investigation: results/mwm.md
       - MAE design: results/mae_design.md
