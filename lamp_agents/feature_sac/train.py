@@ -27,6 +27,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
+from lamp_agents.common.devices import check_device
 from lamp_agents.common.files import replacing
 from lamp_agents.common.locks import hold_logdir
 from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
@@ -62,6 +63,8 @@ class Models:
         reward_checkpoint: str | None = None,
         device: str | None = None,
     ) -> None:
+        if device is not None:
+            check_device(device)  # a device this machine's torch build lacks, refused up front
         self.encoder = load_reward_model(config.encoder, config.encoder_checkpoint, device)
         same = (reward_model, reward_checkpoint) == (config.encoder, config.encoder_checkpoint)
         self.language: RewardModel = (

@@ -30,6 +30,7 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
+from lamp_agents.common.devices import check_device
 from lamp_agents.common.nets import Optimizer, StreamNorm, chunk_slices, chunked, frozen
 from lamp_agents.explore import RND, Plan2Explore
 from lamp_agents.mwm.actor_critic import ActorCritic
@@ -55,7 +56,7 @@ class MWMAgent(nn.Module):
         super().__init__()
         self.config = config
         self.reward_key = reward_key
-        self.device = torch.device(device)
+        self.device = torch.device(check_device(str(device)))
         self.proprio_dim, self.lang_dim = _check_spaces(config, observation_space, action_space)
         self.action_dim = action_space.shape[0]
         c = config

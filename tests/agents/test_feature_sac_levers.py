@@ -328,3 +328,17 @@ def test_runs_saved_with_critic_probe_read_as_the_protocol_it_meant(tmp_path, pr
 def test_config_values_that_are_not_finite_are_refused_in_python_too(field):
     with pytest.raises(ValueError, match="finite"):
         get_config("default", **{field: float("nan") if field == "tau" else float("inf")})
+
+
+def test_a_device_this_build_lacks_is_refused_by_the_python_api_before_any_file(tmp_path):
+    from lamp_agents.mwm.agent import MWMAgent
+    from lamp_agents.mwm.config import get_config as mwm_config
+    from lamp_agents.mwm.envs import lamp_spaces
+
+    config = get_config("tiny")
+    with pytest.raises(ValueError, match="mps"):
+        train.train_from_scratch("LampReachTarget-v0", config, 10, tmp_path / "run", device="mps")
+    assert not (tmp_path / "run").exists()
+    tiny = mwm_config("tiny")
+    with pytest.raises(ValueError, match="mps"):
+        MWMAgent(tiny, *lamp_spaces(tiny, 8), device="mps")
