@@ -74,8 +74,9 @@ class FeatureSAC(SAC):
             discounts = data.discounts if data.discounts is not None else self.gamma
             if self.use_sde:
                 self.actor.reset_noise()
-            actions_pi, log_prob = self.actor.action_log_prob(data.observations)
-            log_prob = log_prob.reshape(-1, 1)
+            if not critic_only:  # the actor's sample for steps 1 and 4
+                actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+                log_prob = log_prob.reshape(-1, 1)
 
             # 1. temperature
             if self.ent_coef_optimizer is not None and critic_only:
