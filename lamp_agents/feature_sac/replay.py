@@ -78,6 +78,8 @@ class FeatureReplayBuffer(DictReplayBuffer):
         upper = self.buffer_size if self.full else self.pos
         rows = np.random.randint(0, upper, size=batch_size)  # noqa: NPY002
         envs = np.random.randint(0, self.n_envs, size=batch_size)  # noqa: NPY002
+        if not self.success_fraction:
+            return self._samples(rows, envs, env)
         marked_rows, marked_envs = np.nonzero(self.successful[:upper])
         n_marked = round(self.success_fraction * batch_size) if len(marked_rows) else 0
         if n_marked:
