@@ -24,11 +24,14 @@ from lamp_agents.sb3.safe_load import load_into
 
 def episode(agent, venv, seed: int) -> dict[str, np.ndarray]:
     """One greedy episode on layout ``seed``: per agent step but the last (after which the env
-    resets), grasped, lift, tip z, gripper; and the episode's return and success."""
+    resets), grasped, lift (of the item's body above where it rests at the start), tip z,
+    gripper; and the episode's return and success."""
     env = venv.envs[0]
     task = env.unwrapped.task
+    item = task.item if hasattr(task, "item") else task.block  # the body to grasp
     venv.seed(seed)
     obs = venv.reset()
+    rest = task.sim.position(item)[2]
     trace: dict[str, list] = {"grasped": [], "lift": [], "tip_z": [], "open": [], "reward": []}
     done = False
     while not done:
@@ -37,8 +40,8 @@ def episode(agent, venv, seed: int) -> dict[str, np.ndarray]:
         done = bool(dones[0])
         if done:  # the env has already reset to the next layout: its state is not this episode's
             break
-        trace["grasped"].append(float(task.grasped(task.item)))
-        trace["lift"].append(task.lifted())
+        trace["grasped"].append(float(task.grasped(item)))
+        trace["lift"].append(float(task.sim.position(item)[2] - rest))
         trace["tip_z"].append(float(task.tip()[2]))
         trace["open"].append(float(action[0][3] > 0))
         trace["reward"].append(float(reward[0]))
