@@ -116,3 +116,128 @@ def test_every_evaluation_runs_on_the_layouts_feature_sac_evaluates_on(tmp_path,
     )  # fmt: skip
     assert len(seeds) >= 2
     assert set(seeds) == {evaluation.EVAL_SEED_BASE}  # episode i: layout EVAL_SEED_BASE + i
+
+
+
+# --- on frames an env rendered and the replay stored ---------------------------------------
+
+
+@pytest.fixture(scope="module")
+def stored_episodes():
+    """A replay of three short LampReachTarget-v0 episodes at the tiny preset's 32 px (random
+    actions, the built-in model's instruction embedding), as a run stores them."""
+    import gymnasium as gym
+
+    import lamp_envs
+    from lamp_agents.mwm.replay import EpisodeRecorder, Replay
+    from lamp_rewards import InstructionWrapper
+
+    env_id = "LampReachTarget-v0"
+    env = InstructionWrapper(
+        gym.make(env_id, image_size=FEATURES.image_size, max_episode_steps=12),
+        load_reward_model("builtin"), instruction=lamp_envs.instructions(env_id)[0],
+    )  # fmt: skip
+    replay, recorder = Replay(None, seed=0), EpisodeRecorder()
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        recorder.reset(obs, info)
+        episode = None
+        while episode is None:
+            action = env.action_space.sample()
+            obs, reward, terminated, truncated, info = env.step(action)
+            episode = recorder.step(action, obs, reward, terminated, truncated, info)
+        replay.add(episode)
+    spaces = (env.observation_space, env.action_space)
+    env.close()
+    return replay, spaces
+
+
+def _env_agent(spaces, seed=0):
+    torch.manual_seed(seed)
+    return MWMAgent(FEATURES, *spaces, reward_key="reward")
+
+
+def test_no_masked_autoencoder_is_ever_built_or_trained_on_the_feature_path(
+    stored_episodes, monkeypatch
+):
+    from lamp_agents.mwm import mae
+
+    replay, spaces = stored_episodes
+
+    def refused(*args, **kwargs):
+        raise AssertionError("a MaskedAutoencoder was built on the feature path")
+
+    monkeypatch.setattr(mae.MaskedAutoencoder, "__init__", refused)
+    monkeypatch.setattr(mae.MaskedAutoencoder, "loss", refused)
+    agent = _env_agent(spaces)
+    assert not any(isinstance(m, mae.MaskedAutoencoder) for m in agent.modules())
+    for _ in range(2):
+        agent.train_step(replay.sample(FEATURES.batch, FEATURES.length))
+    assert agent.train_steps == 2 and "mae" not in agent.optimizers()
+
+
+def test_the_reconstruction_target_is_the_towers_output_for_the_frames_the_replay_stored(
+    stored_episodes, monkeypatch
+):
+    from lamp_agents.mwm.world_model import WorldModel
+
+    replay, spaces = stored_episodes
+    targets = []
+    original = WorldModel._feature_error
+
+    def recording(world_model, feat, tokens):
+        targets.append(tokens.detach().clone())
+        return original(world_model, feat, tokens)
+
+    monkeypatch.setattr(WorldModel, "_feature_error", recording)
+    agent = _env_agent(spaces)
+    batch = replay.sample(FEATURES.batch, FEATURES.length)
+    agent.train_step(batch)
+    target = torch.cat(targets)  # [B * T, V, F] (in frame_chunk slices where chunked)
+    b, t = FEATURES.batch, FEATURES.length
+    views = FEATURES.camera_keys
+    assert target.shape == (b * t, len(views), 128)
+    tower = load_reward_model("builtin")  # called here directly, on the sampled frames
+    for v, key in enumerate(views):
+        assert batch[key].shape == (b, t, FEATURES.image_size, FEATURES.image_size, 3)
+        expected = tower.encode_frames(batch[key].reshape(b * t, *batch[key].shape[2:]))
+        torch.testing.assert_close(target[:, v], expected, rtol=0, atol=0)
+    assert target.std() > 0  # rendered frames, not a constant
+
+
+def test_a_feature_agent_finetuned_from_a_checkpoint_keeps_every_critic_body_parameter(
+    stored_episodes, tmp_path
+):
+    """What a finetuning does (its checkpoint's model parts into a fresh agent, then the
+    paper's critic probe), then updates on stored episodes: the critic's body is the
+    pretraining's, parameter by parameter, while the world model, the actor and the critic's
+    output layer train."""
+    replay, spaces = stored_episodes
+    pretrained = _env_agent(spaces, seed=0)
+    for _ in range(2):
+        pretrained.train_step(replay.sample(FEATURES.batch, FEATURES.length))
+    save_checkpoint(tmp_path / "checkpoint.pt", pretrained, env_steps=30)
+    state = read_checkpoint(tmp_path / "checkpoint.pt")
+    agent = _env_agent(spaces, seed=1)
+    load_into(agent, state, parts=agent.model_parts(), optimizers=False)
+    agent.start_finetuning()
+    before = {n: p.clone() for n, p in agent.named_parameters()}
+    critic = list(agent.actor_critic.critic)
+    body = {f"actor_critic.critic.{i}.{n}" for i, layer in enumerate(critic[:-1])
+            for n, _ in layer.named_parameters()}  # fmt: skip
+    head = {f"actor_critic.critic.{len(critic) - 1}.{n}" for n, _ in critic[-1].named_parameters()}
+    assert body and head
+    for name in body:  # the loaded values are the pretraining's
+        key = name.removeprefix("actor_critic.")
+        torch.testing.assert_close(before[name], state["parts"]["actor_critic"][key])
+    for _ in range(3):
+        agent.train_step(replay.sample(FEATURES.batch, FEATURES.length))
+    after = dict(agent.named_parameters())
+    for name in sorted(body):
+        torch.testing.assert_close(after[name], before[name], rtol=0, atol=0, msg=name)
+        assert not after[name].requires_grad, name
+    moved = {n for n in before if not torch.equal(after[n], before[n])}
+    assert head <= moved
+    assert {n for n in before if n.startswith("actor_critic.actor.")} <= moved
+    for part in ("encoder.", "rssm.", "decoder.", "reward_head.", "discount_head."):
+        assert any(n.startswith(f"world_model.{part}") for n in moved), part
