@@ -30,6 +30,7 @@ DOWN = (1.0, 0.0, 0.0, 0.0)  # tip z axis pointing at the table; fingers close a
 FINGER_OPEN = 0.04
 ARM_FORCE = 240.0
 FINGER_FORCE = 40.0
+SQUEEZE_ANGLE = np.radians(60.0)  # a finger's contact normal this close to the closing axis
 # A comfortable elbow-up posture that IK is pulled towards (null space).
 REST_POSE = (0.0, 0.2, 0.0, -2.2, 0.0, 2.4, 0.785)
 
@@ -181,9 +182,28 @@ class Panda:
         ).astype(np.float32)
 
     def is_grasping(self, body: int) -> bool:
-        """Both fingers touch the body while the gripper is commanded closed."""
+        """The fingers squeeze the body from both sides while the gripper is commanded closed.
+
+        Each finger must press on the body along the closing axis (a contact normal within
+        :data:`SQUEEZE_ANGLE` of it), the two from opposite sides, as a body between the fingers
+        is (RLBench counts an object as grasped only when its sensor finds it between them).
+        Fingertips resting on top of a body touch it too, but along the vertical: no grasp.
+        """
         if self.gripper_open:
             return False
-        return all(
-            self.sim.in_contact(self.body, body, link_a=finger) for finger in FINGER_JOINTS
-        )
+        closing = self.closing_axis()
+        sides = []
+        for finger in FINGER_JOINTS:
+            normals = self.sim.contact_normals(self.body, body, link_a=finger)
+            along = [float(np.dot(n, closing)) for n in normals]
+            pressing = [a for a in along if abs(a) >= np.cos(SQUEEZE_ANGLE)]
+            if not pressing:
+                return False
+            sides.append(np.sign(max(pressing, key=abs)))
+        return sides[0] != sides[1]
+
+    def closing_axis(self) -> np.ndarray:
+        """The world direction the fingers move along (the hand frame's y axis)."""
+        state = self.sim.bullet.getLinkState(self.body, HAND_LINK, computeForwardKinematics=True)
+        matrix = np.array(self.sim.bullet.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        return matrix[:, 1]

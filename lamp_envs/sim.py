@@ -376,6 +376,11 @@ class Simulator:
             return bool(self.bullet.getContactPoints(bodyA=body_a, bodyB=body_b))
         return bool(self.bullet.getContactPoints(bodyA=body_a, bodyB=body_b, linkIndexA=link_a))
 
+    def contact_normals(self, body_a: int, body_b: int, link_a: int) -> list[np.ndarray]:
+        """The normals (on ``body_b``, pointing at ``body_a``) of a link's contacts with a body."""
+        points = self.bullet.getContactPoints(bodyA=body_a, bodyB=body_b, linkIndexA=link_a)
+        return [np.asarray(point[7]) for point in points]
+
     # --- looks ------------------------------------------------------------------------------
 
     def texture(self, path: str) -> int:

@@ -148,3 +148,32 @@ def test_staged_rewards_rank_every_later_stage_above_every_earlier_one():
         PutRubbishInBin.reward(1.0, 0.0, far, far, far, 1.0),  # in the bin
     ]
     assert stages == sorted(stages) and len(set(stages)) == 4
+
+
+def _press_on_top(env, seed: int, steps: int = 25) -> list[tuple[bool, bool]]:
+    """Close the gripper above the red cup and push down onto its top: per step, (both
+    fingers touch the cup, the task counts it grasped)."""
+    env.reset(seed=seed)
+    task = env.unwrapped.task
+    robot, sim = task.robot, task.sim
+    top = sim.position(task.item) + (0.0, 0.0, 0.04)
+    states = []
+    for _ in range(steps):
+        delta = np.clip((top - task.tip()) / robot.max_delta, -1, 1)
+        delta[2] = -1.0 if np.linalg.norm((top - task.tip())[:2]) < 0.01 else delta[2]
+        env.step(np.array([*delta, -1.0], dtype=np.float32))
+        touching = all(sim.in_contact(robot.body, task.item, link_a=f) for f in (9, 10))
+        states.append((touching, task.grasped(task.item)))
+    return states
+
+
+def test_fingertips_pressed_on_top_of_a_body_are_no_grasp():
+    """Closed fingertips pushed onto the cup's top both touch it, yet hold nothing: the grasp
+    test asks for a squeeze from both sides (the expert's grasps pass, above)."""
+    env = gym.make("LampPickUpCup-v0", image_size=SMALL)
+    try:
+        states = [s for seed in range(3) for s in _press_on_top(env, seed)]
+    finally:
+        env.close()
+    assert sum(touching for touching, _ in states) >= 10  # the press does reach the top
+    assert not any(grasped for _, grasped in states)
