@@ -387,17 +387,19 @@ def main() -> None:
     features = [(s, p) for s, p in package if p.config.encoder != "mae"]
     if mae_paths and features:
         base_spec, base = mae_paths[0]
-        print(f"\nfeature path against the MAE path {base_spec!r} (best times, same run):")
-        base_step = base.best() / base.config.train_every
+        print(f"\nfeature path against the MAE path {base_spec!r} (same run; best, median):")
         for spec, path in features:
-            tok = sum(path.tokens[1:]) / len(path.totals[1:])
-            cached = path.best() - tok
+            tokens = sum(path.tokens[1:]) / sum(path.totals[1:])
+            every = path.config.train_every / base.config.train_every
             print(
-                f"  {spec}: {path.best() / base.best():.2f}x its seconds per update, "
-                f"{path.best() / path.config.train_every / base_step:.2f}x its update seconds "
-                f"per env step (train_every {path.config.train_every} vs "
-                f"{base.config.train_every}); with the tower's features cached in the replay "
-                f"about {cached:.2f} s per update ({cached / base.best():.2f}x)"
+                f"  {spec}: {path.best() / base.best():.2f}x, {path.median() / base.median():.2f}x"
+                f" its seconds per update; {path.best() / base.best() / every:.2f}x, "
+                f"{path.median() / base.median() / every:.2f}x its update seconds per env step "
+                f"(train_every {path.config.train_every} vs {base.config.train_every});\n"
+                f"    with the tower's features cached in the replay (its pass, {tokens:.0%}, "
+                f"gone) "
+                f"{(1 - tokens) * path.best() / base.best():.2f}x, "
+                f"{(1 - tokens) * path.median() / base.median():.2f}x its seconds per update"
             )
         mae_share = (sum(base.mae[1:]) + sum(base.tokens[1:])) / sum(
             base.totals[1:]
