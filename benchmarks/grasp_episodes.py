@@ -3,6 +3,13 @@ held-out layout, the steps it holds the item, how high it lifts it, how high the
 how often the gripper command flips; with a figure of the first episodes over time.
 
     python benchmarks/grasp_episodes.py RUN_LOGDIR [--episodes 10] [--figure out.png]
+        [--forced-lift K]
+
+``--forced-lift K`` also replays each layout with the agent's own grasp tested: once the agent
+has held the item for 3 steps, K steps of "straight up, gripper closed" replace its actions
+(then it acts again), and the table says how far the item came up and whether it stayed held.
+With the held state it prints where the tip sits above the task's grasp point and the two
+fingers' openings, which tell a rim pinch from a grasp around the body.
 
 The item's height and grasp state are read from the simulator to describe the episodes; the
 agent sees only its usual observations. Layouts are the evaluation's (the first ``--episodes``
@@ -21,25 +28,39 @@ from lamp_agents.feature_sac import train
 from lamp_agents.sb3.evaluation import EVAL_SEED_BASE
 from lamp_agents.sb3.safe_load import load_into
 
+UP_CLOSED = np.array([[0.0, 0.0, 1.0, -1.0]], dtype=np.float32)
+HELD_BEFORE_LIFT = 3
 
-def episode(agent, venv, seed: int) -> dict[str, np.ndarray]:
+
+def episode(agent, venv, seed: int, forced_lift: int = 0) -> dict[str, np.ndarray]:
     """One greedy episode on layout ``seed``: per agent step but the last (after which the env
     resets), grasped, lift (of the item's body above where it rests at the start), tip z,
-    gripper; and the episode's return and success."""
+    gripper; the episode's return and success; and, at the first step held for
+    ``HELD_BEFORE_LIFT`` steps, the tip's height above the grasp point and the finger openings.
+    ``forced_lift`` steps of :data:`UP_CLOSED` replace the agent's actions from that step."""
     env = venv.envs[0]
     task = env.unwrapped.task
     item = task.item if hasattr(task, "item") else task.block  # the body to grasp
     venv.seed(seed)
     obs = venv.reset()
     rest = task.sim.position(item)[2]
-    trace: dict[str, list] = {"grasped": [], "lift": [], "tip_z": [], "open": [], "reward": []}
-    done = False
+    trace: dict[str, list] = {"grasped": [], "lift": [], "tip_z": [], "open": [], "reward": [],
+                              "hold_tip_above": [], "hold_fingers": []}  # fmt: skip
+    done, held, lift_left = False, 0, None
     while not done:
         action, _ = agent.predict(obs, deterministic=True)
+        if lift_left is None and held >= HELD_BEFORE_LIFT:
+            grip = task.grip_point() if hasattr(task, "grip_point") else task.sim.position(item)
+            trace["hold_tip_above"].append(float(task.tip()[2] - grip[2]))
+            trace["hold_fingers"].extend(float(f) for f in task.robot.finger_positions())
+            lift_left = forced_lift
+        if lift_left:
+            action, lift_left = UP_CLOSED, lift_left - 1
         obs, reward, dones, infos = venv.step(action)
         done = bool(dones[0])
         if done:  # the env has already reset to the next layout: its state is not this episode's
             break
+        held = held + 1 if task.grasped(item) else 0
         trace["grasped"].append(float(task.grasped(item)))
         trace["lift"].append(float(task.sim.position(item)[2] - rest))
         trace["tip_z"].append(float(task.tip()[2]))
@@ -55,6 +76,8 @@ def main() -> None:
     parser.add_argument("logdir", type=Path)
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument("--forced-lift", type=int, default=0, metavar="K",
+                        help="also replay with K up-and-closed steps once held")  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(1)
     saved = train.read_run(args.logdir)
@@ -64,17 +87,28 @@ def main() -> None:
                                 instruction=saved.get("instruction"))  # fmt: skip
     agent = load_into(train.new_agent(config, venv, 0), args.logdir / train.MODEL_FILE)
     traces = [episode(agent, venv, EVAL_SEED_BASE + i) for i in range(args.episodes)]
+    forced = [episode(agent, venv, EVAL_SEED_BASE + i, args.forced_lift)
+              for i in range(args.episodes if args.forced_lift else 0)]  # fmt: skip
     print(f"{args.logdir} ({saved['env_id']}), {args.episodes} greedy episodes on held-out layouts")
     print(f"agent steps of {config.action_repeat} env step(s) each")
     print("layout  success  steps held  first grasp  max lift (cm)  max tip z (m)  gripper flips"
-          "  return")  # fmt: skip
+          "  return  tip above grasp pt (cm)  fingers (cm)")  # fmt: skip
     for i, t in enumerate(traces):
         held = np.flatnonzero(t["grasped"])
         first = str(held[0]) if len(held) else "-"
         flips = int(np.abs(np.diff(t["open"])).sum())
+        above = f"{100 * t['hold_tip_above'][0]:.1f}" if len(t["hold_tip_above"]) else "-"
+        fingers = " ".join(f"{100 * f:.1f}" for f in t["hold_fingers"]) or "-"
         print(f"{i:6d}  {t['success'][0]:7.0f}  {len(held):10d}  {first:>11s}  "
               f"{100 * t['lift'].max():13.1f}  {t['tip_z'].max():13.3f}  {flips:13d}  "
-              f"{t['return'][0]:6.1f}")  # fmt: skip
+              f"{t['return'][0]:6.1f}  {above:>23s}  {fingers:>12s}")  # fmt: skip
+    if forced:
+        print(f"\nthe same layouts, {args.forced_lift} steps straight up with the gripper closed "
+              f"once held for {HELD_BEFORE_LIFT} steps (then the agent acts again)")
+        print("layout  success  max lift (cm)  steps held  return")
+        for i, t in enumerate(forced):
+            print(f"{i:6d}  {t['success'][0]:7.0f}  {100 * t['lift'].max():13.1f}  "
+                  f"{int(t['grasped'].sum()):10d}  {t['return'][0]:6.1f}")  # fmt: skip
     if args.figure:
         import matplotlib
 
