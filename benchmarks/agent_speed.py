@@ -185,8 +185,17 @@ class TimedPath:
     def best(self) -> float:
         return min(self.totals[1:])
 
-    def median(self, values: list[float] | None = None) -> float:
-        return statistics.median((self.totals if values is None else values)[1:])
+    def median(self) -> float:
+        return statistics.median(self.totals[1:])
+
+    def mean(self) -> float:
+        return statistics.fmean(self.totals[1:])
+
+    def ratios(self, other: TimedPath, scale: float = 1.0) -> str:
+        """This path's seconds over ``other``'s (times ``scale``): by best, median, mean."""
+        pairs = ((self.best(), other.best()), (self.median(), other.median()),
+                 (self.mean(), other.mean()))  # fmt: skip
+        return " / ".join(f"{scale * a / b:.2f}x" for a, b in pairs)
 
     def gflop(self) -> dict[str, float]:
         """GFLOP of the MAE step, of the world-model step and of its token pass alone."""
@@ -347,10 +356,13 @@ def main() -> None:
     shapes = {spec: path.token_shape for spec, kind, path in paths if kind == "package"}
     width = max(len(path.label) for _, _, path in paths)
 
-    print(f"\nseconds per update, {args.repeats} timed update(s) per path after one warm-up")
+    print(
+        f"\nseconds per update, {args.repeats} timed update(s) per path after one warm-up; "
+        "GFLOP/s, the share of the peak and s per env step at the best update"
+    )
     print(
         f"{'path':<{width}}  encoder  RSSM deter / stoch  tokens  GFLOP/update  best s  median s"
-        "  GFLOP/s  of peak  train_every  s per env step"
+        "  mean s  GFLOP/s  of peak  train_every  s per env step"
     )
     for spec, kind, path in paths:
         c = path.config
@@ -361,7 +373,7 @@ def main() -> None:
         print(
             f"{path.label:<{width}}  {c.encoder:<7}  {c.rssm_deter:>5} / "
             f"{c.rssm_stoch}x{c.rssm_discrete:<9}  {tokens:>6}  {gflop:12.1f}  {path.best():6.2f}"
-            f"  {path.median():8.2f}  {rate:7.1f}  {rate / peak[dtype]:6.0%}   "
+            f"  {path.median():8.2f}  {path.mean():6.2f}  {rate:7.1f}  {rate / peak[dtype]:6.0%}   "
             f"{c.train_every:>10}  {path.best() / c.train_every:14.3f}"
         )
         if kind == "compiled":
@@ -387,19 +399,19 @@ def main() -> None:
     features = [(s, p) for s, p in package if p.config.encoder != "mae"]
     if mae_paths and features:
         base_spec, base = mae_paths[0]
-        print(f"\nfeature path against the MAE path {base_spec!r} (same run; best, median):")
+        print(
+            f"\nfeature path against the MAE path {base_spec!r} (same run; by best / median / "
+            "mean update)"
+        )
         for spec, path in features:
             tokens = sum(path.tokens[1:]) / sum(path.totals[1:])
             every = path.config.train_every / base.config.train_every
             print(
-                f"  {spec}: {path.best() / base.best():.2f}x, {path.median() / base.median():.2f}x"
-                f" its seconds per update; {path.best() / base.best() / every:.2f}x, "
-                f"{path.median() / base.median() / every:.2f}x its update seconds per env step "
-                f"(train_every {path.config.train_every} vs {base.config.train_every});\n"
-                f"    with the tower's features cached in the replay (its pass, {tokens:.0%}, "
-                f"gone) "
-                f"{(1 - tokens) * path.best() / base.best():.2f}x, "
-                f"{(1 - tokens) * path.median() / base.median():.2f}x its seconds per update"
+                f"  {spec}: {path.ratios(base)} its seconds per update; per env step "
+                f"(train_every {path.config.train_every} vs {base.config.train_every}) "
+                f"{path.ratios(base, 1 / every)};\n    with the tower's features cached in the "
+                f"replay (its pass, {tokens:.0%} of the update, gone) "
+                f"{path.ratios(base, 1 - tokens)} its seconds per update"
             )
         mae_share = (sum(base.mae[1:]) + sum(base.tokens[1:])) / sum(
             base.totals[1:]
