@@ -68,6 +68,16 @@ def score_matrices(curves: Curves) -> tuple[list[str], dict[str, np.ndarray]]:
     return tasks, matrices
 
 
+def comparisons(arms: list[str]) -> list[tuple[str, str]]:
+    """The pairs whose probability of improvement a summary gives: :data:`COMPARISONS`, then
+    each arm variant (``lamp@style6``, ``lamp@fresh``) over ``scratch`` and over its base arm."""
+    pairs = [(x, y) for x, y in COMPARISONS if x in arms and y in arms]
+    for variant in (a for a in arms if "@" in a):
+        base = variant.split("@")[0]
+        pairs += [(variant, y) for y in ("scratch", base) if y in arms and y != variant]
+    return pairs
+
+
 @contextmanager
 def quiet_bootstrap() -> Iterator[None]:
     """rliable passes ``random_state`` to ``arch``, which warns that it is deprecated."""
@@ -105,11 +115,7 @@ def summarize(logdir: str | Path, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> 
             "final_success_mean": float(np.mean(finals)),
             "runs": int(matrix.size),
         }
-    pairs = {
-        f"{x}>{y}": (matrices[x], matrices[y])
-        for x, y in COMPARISONS
-        if x in matrices and y in matrices
-    }
+    pairs = {f"{x}>{y}": (matrices[x], matrices[y]) for x, y in comparisons(list(matrices))}
     improvement = {}
     if pairs:
         with quiet_bootstrap():
@@ -170,6 +176,7 @@ def summary_table(summary: dict[str, Any]) -> str:
 __all__ = [
     "SUMMARY_FILE",
     "arm_order",
+    "comparisons",
     "complete_seeds",
     "load_curves",
     "summarize",

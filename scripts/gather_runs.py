@@ -1,0 +1,58 @@
+"""Gather separate run logdirs into one experiment-style logdir, so that ``lamp plot --logdir``
+gives their rliable summary and figures as it does for ``lamp experiment``'s own runs.
+
+    python scripts/gather_runs.py OUT --task ENV_ID ARM=RUN_LOGDIR [ARM=RUN_LOGDIR ...]
+
+Each run is recorded under its arm label (an arm variant such as ``lamp@fresh`` is compared with
+``scratch`` and with its base arm); its seed is read from its folder's name (``..._seedN``).
+A run already recorded in OUT is skipped, so the command can be re-run as runs finish.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+from lamp_agents.experiment.plots import read_run_curves
+from lamp_agents.experiment.storage import record_run
+
+SEED = re.compile(r"_seed(\d+)$")
+
+
+def gather(out: Path, task: str, runs: list[tuple[str, Path]]) -> int:
+    """Record each finished run (one whose folder holds its curve); returns how many were new."""
+    out.mkdir(parents=True, exist_ok=True)
+    new = 0
+    for arm, folder in runs:
+        match = SEED.search(folder.name)
+        if match is None:
+            raise ValueError(f"{folder}: its name does not end in _seedN")
+        _, evaluations = read_run_curves(folder)
+        steps = evaluations["step"].astype(int)
+        columns = zip(steps, evaluations["success_rate"], evaluations["return"], strict=True)
+        curve = [{"step": int(s), "success_rate": float(r), "return": float(g)}
+                 for s, r, g in columns]  # fmt: skip
+        who = {"arm": arm, "task": task, "seed": int(match.group(1))}
+        seconds = float(evaluations["seconds"][-1]) if "seconds" in evaluations else float("nan")
+        new += record_run(out, who, curve, {"steps": int(steps[-1]), "seconds": round(seconds, 1)})
+    return new
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--task", required=True)
+    parser.add_argument("runs", nargs="+", metavar="ARM=RUN_LOGDIR")
+    args = parser.parse_args()
+    runs = []
+    for item in args.runs:
+        arm, sep, folder = item.partition("=")
+        if not sep or not arm:
+            parser.error(f"{item!r} is not ARM=RUN_LOGDIR")
+        runs.append((arm, Path(folder)))
+    print(f"{gather(args.out, args.task, runs)} new runs recorded in {args.out}")
+
+
+if __name__ == "__main__":
+    main()
