@@ -267,8 +267,8 @@ PEAK_SCRIPT = """
 import sys, torch
 torch.set_num_threads(1)
 from lamp_agents.mwm.config import get_config
-from lamp_agents.mwm.train import pretrain
-pretrain(get_config("small"), sys.argv[1], steps=int(sys.argv[2]), progress=False)
+from lamp_agents.mwm.runs import pretrain
+pretrain("LampPretrain-v0", sys.argv[1], int(sys.argv[2]), get_config("small"), progress=False)
 status = open("/proc/self/status").read().split("VmHWM:")[1]
 print(int(status.split()[0]))
 """

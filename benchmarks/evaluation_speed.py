@@ -56,8 +56,9 @@ def mwm(episodes: int, steps: int) -> Evaluation:
     instruction = lamp_envs.instructions(TASK)[0]
 
     def run(n_envs: int) -> dict[str, float]:
-        config = get_config("small", eval_episodes=episodes, eval_envs=n_envs)
-        envs = make_eval_envs(TASK, model, config, steps, instruction=instruction)
+        config = get_config("small", eval_episodes=episodes, eval_envs=n_envs,
+                            max_episode_steps=steps)  # fmt: skip
+        envs = make_eval_envs(TASK, model, config, instruction=instruction)
         torch.manual_seed(0)
         agent = MWMAgent(config, envs[0].observation_space, envs[0].action_space)
         try:

@@ -98,8 +98,8 @@ def run_speed(steps: int, overrides: dict) -> float:
     config = get_config("default", **overrides)
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
-        train_from_scratch(
-            "LampPickUpCup-v0", config, steps, f"{folder}/run", eval_every=0, progress=False
+        train_from_scratch(  # one evaluation, at the end
+            "LampPickUpCup-v0", f"{folder}/run", steps, config, eval_every=steps, progress=False
         )
         return steps / (time.perf_counter() - start)
 

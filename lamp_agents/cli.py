@@ -7,13 +7,12 @@ lamp plot runs/reach runs/push --out curves.png  # runs' learning curves, any ag
 lamp train --env LampReachTarget-v0 --steps 40000 --logdir runs/reach  # feature-SAC
 lamp pretrain --steps 30000 --logdir runs/pre --set alpha=0.9
 lamp finetune --checkpoint runs/pre --env LampPushButton-v0 --logdir runs/push
-lamp pretrain --agent mwm --preset small --steps 30000 --logdir runs/mwm_pre  # the MWM agent
+lamp pretrain --agent mwm --steps 30000 --logdir runs/mwm_pre  # any agent: mwm, ppo
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,7 +25,9 @@ from lamp_agents.common.arguments import (
     run_seed,
 )
 from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
-from lamp_agents.experiment import ARMS, PRESETS, RUNNERS, TASK_IDS, default_logdir
+from lamp_agents.common.registry import AGENTS, DEFAULT_AGENT
+from lamp_agents.common.runs import EVAL_EVERY
+from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS, default_logdir
 from lamp_agents.experiment.driver import BACKENDS
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
 from lamp_envs import PRETRAIN_ENV_ID
@@ -157,14 +158,10 @@ def _diagnose(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     return 0
 
 
-AGENTS: dict[str, str] = {
-    "feature-sac": "lamp_agents.feature_sac.commands",
-    "mwm": "lamp_agents.mwm.commands",
-}
-DEFAULT_AGENT = "feature-sac"
 AGENT_PRESETS = (
     "agent presets (network sizes and schedule; --set FIELD=VALUE changes any field): "
-    "feature-sac: default, tiny; mwm: paper, small (its default), tiny"
+    "feature-sac: default (its default), tiny; mwm: small (its default), small-features, "
+    "paper, tiny; ppo: default (its default), tiny"
 )
 
 
@@ -172,13 +169,14 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
     """The handler of ``lamp NAME``: the chosen agent's own function, usage errors as exit 2."""
 
     def handler(args: argparse.Namespace) -> int:
+        from lamp_agents.common import commands
+
         chosen, args.agent = args.agent, args.agent or DEFAULT_AGENT
-        module = importlib.import_module(AGENTS[args.agent])
         try:
             check_run_logdir(args.logdir, args.agent)
             if name == "finetune":
                 _check_instruction(args)
-            return getattr(module, name)(args)
+            return getattr(commands, name)(args)
         except ValueError as error:
             parser.error(str(error) + ("" if chosen else _other_agent_hint(args)))
         except (OSError, LogdirInUse) as error:  # OSError: a bad or unwritable path
@@ -202,18 +200,20 @@ def _other_agent_hint(args: argparse.Namespace) -> str:
     """Where ``--preset`` / ``--set`` fail for the default agent but suit another one (``lamp
     pretrain --preset small --set rssm_deter=128`` means MWM), say which ``--agent`` to add;
     nothing where the error is not the config's."""
+    from lamp_agents.common.commands import config
+
     if args.preset is None and not args.set:
         return ""
     try:
-        importlib.import_module(AGENTS[args.agent]).config(args)
+        config(args)
         return ""  # the default agent takes this config: the error is another one
     except ValueError:
         pass
-    for other, module_name in AGENTS.items():
+    for other in AGENTS:
         if other == args.agent:
             continue
         try:
-            importlib.import_module(module_name).config(args)
+            config(argparse.Namespace(**{**vars(args), "agent": other}))
         except ValueError:
             continue
         return f" (the {other} agent takes these settings: add --agent {other})"
@@ -225,8 +225,10 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     from lamp_rewards import MODEL_LOADERS
 
     parser.add_argument(
-        "--agent", choices=list(AGENTS), help=f"the agent (default: {DEFAULT_AGENT})"
-    )
+        "--agent", choices=list(AGENTS),
+        help=f"the agent (default: {DEFAULT_AGENT}): "
+        + "; ".join(f"{a.name}, {a.summary}" for a in AGENTS.values()),
+    )  # fmt: skip
     parser.add_argument("--preset", help="the agent's preset (see below)")
     parser.add_argument(
         "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override config fields"
@@ -242,12 +244,15 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
         help="the VLM that rewards pretraining and embeds instructions",
     )
     parser.add_argument("--reward-checkpoint", help="local weights for r3m / clip-zest / video")
-    parser.add_argument("--max-episode-steps", type=positive_int, help="override the env's 150")
     parser.add_argument(
-        "--eval-every",
-        type=positive_int,
-        help="env steps per evaluation (feature-sac: default 5000; mwm: the config's eval_every)",
-    )
+        "--max-episode-steps", type=positive_int,
+        help="env steps per episode, the env's 150 unless given (--set max_episode_steps=N)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--eval-every", type=positive_int, default=EVAL_EVERY,
+        help="env steps between two greedy evaluations (each also saves the checkpoint; the "
+        "run's end is evaluated too; default %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -255,7 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="lamp",
         description="LAMP agents: training, pretraining and finetuning (feature-SAC, the "
-        "default, or MWM), the pretraining comparison and its plots.",
+        "default, MWM or PPO: the same commands and flags for each), the pretraining "
+        "comparison and its plots. Re-running a train / pretrain / finetune command resumes "
+        "a killed run and does nothing for a finished one; the same --logdir with other "
+        "settings is refused, naming them.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -276,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"one of {', '.join(PRESETS)} (default %(default)s)",
     )
     exp.add_argument(
-        "--agent", default=DEFAULT_AGENT, choices=list(RUNNERS),
+        "--agent", default=DEFAULT_AGENT, choices=list(AGENTS),
         help="the agent every arm uses",
     )  # fmt: skip
     exp.add_argument(
@@ -379,7 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
         "pretrain",
         help="pretrain an agent with VLM rewards and novelty",
         description="Language-conditioned pretraining on LampPretrain-v0, reward "
-        "alpha * r_novelty + (1 - alpha) * r_LAMP (alpha, the novelty kind: config fields).",
+        "alpha * r_novelty + (1 - alpha) * r_LAMP (alpha, the novelty kind: config fields; "
+        "feature-sac: p2e or rnd; mwm: exploration p2e, rnd or none; ppo: RND only). "
+        "feature-sac and ppo pretrain on LampPretrain-v0 only; mwm on any lamp env.",
         epilog=AGENT_PRESETS,
     )
     pre.add_argument("--env", default=PRETRAIN_ENV_ID)
@@ -397,17 +407,15 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=AGENT_PRESETS,
     )
     fin.add_argument(
-        "--checkpoint", required=True, help="feature-sac: a pretraining logdir; mwm: its .pt"
+        "--checkpoint", required=True,
+        help="the pretraining's logdir (lamp pretrain --logdir, the same --agent)",
     )
     fin.add_argument("--env", required=True, help="a downstream lamp env id")
     fin.add_argument("--instruction", help="condition on this (default: the task's first)")
     fin.add_argument(
-        "--tune-instruction",
-        type=non_negative_int,
-        default=0,
-        metavar="N",
-        help="pick the best zero-shot of the task's first N instructions",
-    )
+        "--tune-instruction", type=non_negative_int, default=0, metavar="N",
+        help="pick the best zero-shot of the task's first N instructions (feature-sac, mwm)",
+    )  # fmt: skip
     _run_arguments(fin, steps=20_000)
     for name, command in (("train", train), ("pretrain", pre), ("finetune", fin)):
         command.set_defaults(handler=_agent_command(name, command))

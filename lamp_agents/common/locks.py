@@ -33,7 +33,7 @@ def lock(file: IO[str], mode: int, waiting: str | None = None) -> None:
 # What marks a lamp experiment's logdir (lamp_agents.experiment.storage writes them): its
 # driver's lock, or its runs' tables.
 DRIVER_LOCK, RESULTS_FILE, DONE_FILE = ".driver.lock", "results.csv", "runs_done.csv"
-# Files only one agent's run leaves in its logdir (a feature-SAC run's config.json names it).
+# Files only one agent's run left in its logdir before every run's config.json named its agent.
 RUN_FILES = (("mwm", ("checkpoint.pt", "metrics.csv")), ("feature-sac", ("model.zip",)))
 
 
@@ -44,19 +44,21 @@ def is_experiment_logdir(path: str | Path) -> bool:
 
 
 def logdir_kind(logdir: str | Path) -> str | None:
-    """What a folder holds: ``"experiment"``, an agent's run (``"feature-sac"``, ``"mwm"``), or
-    ``None`` (nothing of lamp's)."""
+    """What a folder holds: ``"experiment"``, an agent's run (``"feature-sac"``, ``"mwm"``,
+    ``"ppo"``: its ``config.json`` says), or ``None`` (nothing of lamp's)."""
     logdir = Path(logdir)
     if is_experiment_logdir(logdir):
         return "experiment"
-    for agent, names in RUN_FILES:
-        if any((logdir / name).exists() for name in names):
-            return agent
     try:
         saved = json.loads((logdir / "config.json").read_text())
     except (OSError, ValueError):
-        return None
-    return saved.get("agent") if isinstance(saved, dict) else None
+        saved = None
+    if isinstance(saved, dict) and isinstance(saved.get("agent"), str):
+        return saved["agent"]
+    for agent, names in RUN_FILES:  # a run of an older lamp, without config.json
+        if any((logdir / name).exists() for name in names):
+            return agent
+    return None
 
 
 def check_run_logdir(logdir: str | Path, agent: str | None = None) -> None:

@@ -24,13 +24,11 @@ from lamp_agents.experiment.grid import (
     get_preset,
     make_grid,
 )
-from lamp_agents.experiment.runners import RUNNERS
 
 __all__ = [
     "ARMS",
     "DEFAULT_ARMS",
     "PRESETS",
-    "RUNNERS",
     "TASK_IDS",
     "ExperimentConfig",
     "Run",

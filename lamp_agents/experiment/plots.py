@@ -39,6 +39,7 @@ from lamp_agents.experiment.stats import (
 from lamp_agents.experiment.storage import read_rows
 
 TABLE_FILE = "final_success.md"
+RUN_FILES = ("curve.csv", "metrics.csv")  # a run's evaluations, and MWM's training log
 
 
 def _pyplot() -> Any:
@@ -221,25 +222,28 @@ def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Pa
 
 
 def read_run_curves(logdir: str | Path) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """(training episodes, greedy evaluations) of one run, column-wise: an SB3 run's
-    ``curve.csv`` (evaluations only) or an MWM run's ``metrics.csv`` (both, told apart by its
-    ``kind`` column); ``logdir`` may also name such a CSV file itself."""
+    """(training episodes, greedy evaluations) of one run, column-wise: the evaluations of its
+    ``curve.csv`` (every agent's), and the training episodes of an MWM run's training log
+    ``metrics.csv`` (``kind=episode`` rows; an older MWM run's evaluations are its
+    ``kind=eval`` rows there). ``logdir`` may also name such a CSV file itself."""
     path = Path(logdir)
-    if path.is_dir():
-        names = [path / name for name in ("metrics.csv", "curve.csv") if (path / name).is_file()]
-        if not names:
-            raise FileNotFoundError(f"{path} holds no run's curves (no curve.csv or metrics.csv)")
-        path = names[0]
-    elif not path.is_file():
-        raise FileNotFoundError(f"{path} holds no run's curves (no curve.csv or metrics.csv)")
-    elif path.suffix != ".csv":
+    if path.is_file() and path.suffix != ".csv":
         raise ValueError(f"{path} is a file, not a run's folder or its curve.csv / metrics.csv")
-    rows = read_rows(path)
-    if rows and "kind" in rows[0]:
-        return _columns(r for r in rows if r["kind"] == "episode"), _columns(
-            r for r in rows if r["kind"] == "eval"
-        )
-    return {}, _columns(rows)
+    folder, files = (path, RUN_FILES) if path.is_dir() else (path.parent, (path.name,))
+    found = [folder / name for name in files if (folder / name).is_file()]
+    if not found:
+        raise FileNotFoundError(f"{path} holds no run's curves (no curve.csv or metrics.csv)")
+    episodes: dict[str, np.ndarray] = {}
+    evaluations: dict[str, np.ndarray] | None = None
+    for file in found:
+        rows = read_rows(file)
+        if rows and "kind" in rows[0]:  # a training log
+            episodes = _columns(r for r in rows if r["kind"] == "episode")
+            legacy = _columns(r for r in rows if r["kind"] == "eval")
+            evaluations = legacy if evaluations is None else evaluations
+        else:
+            evaluations = _columns(rows)
+    return episodes, evaluations or {}
 
 
 def _columns(rows: Iterable[dict[str, str]]) -> dict[str, np.ndarray]:

@@ -33,11 +33,11 @@ from typing import Any
 
 import numpy as np
 
+from lamp_agents.experiment.plots import RUN_FILES
 from lamp_agents.experiment.stats import SUMMARY_FILE, arm_order, load_curves, summary_table
 from lamp_agents.experiment.storage import DONE_FILE, read_rows, row_key
 
 KINDS = ("summary", "runs", "diagnoses")
-RUN_FILES = ("metrics.csv", "curve.csv")
 DIRECTIVE = re.compile(r"( *)<!-- lamp-report (\S+)(?: (\w+))? -->")
 
 

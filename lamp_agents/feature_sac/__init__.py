@@ -7,5 +7,5 @@
     replay.py     the replay buffer (n-step returns, a share of successful episodes)
     update.py     SB3's SAC update with less work
     train.py      training from scratch, LAMP pretraining and finetuning
-    commands.py   ``lamp train|pretrain|finetune --agent feature-sac``
+                  (``lamp train|pretrain|finetune --agent feature-sac``)
 """

@@ -6,50 +6,51 @@ the same update with less work, and
 :class:`~lamp_agents.feature_sac.policy.FeatureSACPolicy`) on
 ``{features, state, lang_embedding}``: the frozen features of both camera views
 (:class:`~lamp_agents.feature_sac.features.FrozenFeatureVecEnv`), the 10-D proprio and an
-instruction's text embedding. A logdir holds ``config.json`` (the agent's config and the run's
-settings), ``curve.csv`` (one row per evaluation) and ``model.zip`` (the SB3 agent's file, read
-back with :func:`lamp_agents.sb3.safe_load.load_into`, which runs no code from it).
+instruction's text embedding. A logdir is the run contract's (:mod:`lamp_agents.common.runs`),
+with ``model.zip`` (the SB3 agent's file, read back with
+:func:`lamp_agents.sb3.safe_load.load_into`, which runs no code from it) as the checkpoint
+(:mod:`lamp_agents.sb3.runs`).
 """
 
 from __future__ import annotations
 
-import json
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import asdict, fields, replace
+from collections.abc import Callable
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
 import torch
 from stable_baselines3 import SAC
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
 from lamp_agents.common.devices import check_device
-from lamp_agents.common.files import replacing
-from lamp_agents.common.locks import hold_logdir
-from lamp_agents.feature_sac.config import FeatureSACConfig, get_config
+from lamp_agents.common.runs import (
+    EVAL_EVERY,
+    RunResult,
+    check_pretrained,
+    open_run,
+    read_record,
+    run_record,
+)
+from lamp_agents.feature_sac.config import PRESETS, FeatureSACConfig, get_config
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
 from lamp_agents.feature_sac.policy import FeatureSACPolicy
 from lamp_agents.feature_sac.update import FeatureSAC
 from lamp_agents.sb3.action_repeat import repeat_wrapper
-from lamp_agents.sb3.evaluation import (
-    CURVE_FILE,
-    EvaluationCallback,
-    evaluate,
-    progress_bar,
-)
+from lamp_agents.sb3.evaluation import evaluate
 from lamp_agents.sb3.finetune import linear_probe_critic, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
+from lamp_agents.sb3.runs import MODEL_FILE, learn
 from lamp_agents.sb3.safe_load import load_into, read_model
-from lamp_envs.seeds import EVAL_SEED_BASE
+from lamp_envs.seeds import EVAL_SEED_BASE, check_run_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
-MODEL_FILE = "model.zip"
+AGENT = "feature-sac"
+DEFAULT_PRESET = "default"
 
 
 class Models:
@@ -155,50 +156,8 @@ def new_agent(config: FeatureSACConfig, venv: VecEnv, seed: int, device: str = "
     )
 
 
-def _learn(
-    agent: SAC,
-    eval_venv: VecEnv,
-    config: FeatureSACConfig,
-    steps: int,
-    logdir: Path,
-    eval_every: int,
-    progress: bool,
-    callbacks: Sequence[BaseCallback],
-) -> SAC:
-    repeat = config.action_repeat
-    curve = EvaluationCallback(
-        eval_venv, config.eval_episodes, eval_every, logdir / CURVE_FILE, int(progress), repeat
-    )
-    extra, close = list(callbacks), None
-    if progress:
-        bar, close = progress_bar(steps, repeat)
-        extra.append(bar)
-    try:  # SB3 counts agent steps: action_repeat env steps each
-        agent.learn(total_timesteps=-(-steps // repeat), callback=CallbackList([curve, *extra]))
-    finally:
-        eval_venv.close()  # its pybullet clients (20 sub-envs): a worker runs many units
-        if close is not None:
-            close()
-    with replacing(logdir / MODEL_FILE) as tmp:
-        agent.save(tmp)
-    return agent
-
-
-@contextmanager
-def _run_dir(
-    logdir: str | Path, config: FeatureSACConfig, steps: int, **settings: Any
-) -> Iterator[Path]:
-    """Check the step budget, hold ``logdir`` (one process at a time) and save the settings with
-    the agent's config there."""
-    if steps <= 0:  # the config checks its own fields
-        raise ValueError(f"steps must be positive, got {steps}")
-    with hold_logdir(logdir) as logdir:
-        if (logdir / MODEL_FILE).exists():
-            raise FileExistsError(f"{logdir} already holds a finished run ({MODEL_FILE})")
-        (logdir / CURVE_FILE).unlink(missing_ok=True)  # an unfinished earlier attempt's rows
-        saved = {"agent": "feature-sac", "steps": steps, **settings, "config": asdict(config)}
-        (logdir / "config.json").write_text(json.dumps(saved, indent=2))
-        yield logdir
+def _record(kind: str, config: FeatureSACConfig, **settings: Any) -> dict[str, Any]:
+    return run_record(AGENT, kind, config, PRESETS, **settings)
 
 
 def _check_task(env_id: str) -> None:
@@ -209,56 +168,75 @@ def _check_task(env_id: str) -> None:
 
 def train_from_scratch(
     env_id: str,
-    config: FeatureSACConfig,
-    steps: int,
     logdir: str | Path,
+    steps: int,
+    config: FeatureSACConfig | None = None,
+    *,
     seed: int = 0,
     reward_model: str = "builtin",
     reward_checkpoint: str | None = None,
-    eval_every: int = 5_000,
+    eval_every: int = EVAL_EVERY,
     device: str = "cpu",
     progress: bool = True,
-    callbacks: Sequence[BaseCallback] = (),
-) -> SAC:
+    report: Callable[[int], object] | None = None,
+) -> RunResult:
     """SAC with every part trained (actor, both critics, temperature) on ``env_id``; the
     instruction is embedded by ``reward_model``'s text encoder."""
     _check_task(env_id)
-    models = Models(config, reward_model, reward_checkpoint, device)
-    with _run_dir(
-        logdir, config, steps, kind="scratch", env_id=env_id, seed=seed, **models.settings
-    ) as logdir:
+    config = get_config() if config is None else config
+    check_device(device)
+    record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
+                     seed=check_run_seed(seed), device=device, reward_model=reward_model,
+                     reward_checkpoint=reward_checkpoint)  # fmt: skip
+    with open_run(logdir, record) as run:
+        if run.done is not None:
+            return run.finished()
+        models = Models(config, reward_model, reward_checkpoint, device)
         venv = make_task_venv(env_id, config, models, seed)
         eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs)
         agent = new_agent(config, venv, seed, device)
-        return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
+        return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
+                     config.action_repeat, progress, report)  # fmt: skip
 
 
 def pretrain(
-    config: FeatureSACConfig,
-    steps: int,
+    env_id: str,
     logdir: str | Path,
+    steps: int,
+    config: FeatureSACConfig | None = None,
+    *,
     seed: int = 0,
     prompt_style: int = DEFAULT_PROMPT_STYLE,
     reward_model: str = "builtin",
     reward_checkpoint: str | None = None,
-    eval_every: int = 5_000,
+    eval_every: int = EVAL_EVERY,
     device: str = "cpu",
     progress: bool = True,
-    callbacks: Sequence[BaseCallback] = (),
-) -> SAC:
-    """Language-conditioned SAC on ``LampPretrain-v0``'s mixed reward; the greedy evaluation
-    episodes (unseen scenes, sampled prompts) log the reach-and-grasp ``eval_return``."""
-    models = Models(config, reward_model, reward_checkpoint, device)
-    with _run_dir(
-        logdir, config, steps, kind="pretrain", env_id=lamp_envs.PRETRAIN_ENV_ID, seed=seed,
-        prompt_style=prompt_style, **models.settings,
-    ) as logdir:  # fmt: skip
+    report: Callable[[int], object] | None = None,
+) -> RunResult:
+    """Language-conditioned SAC on ``LampPretrain-v0``'s mixed reward (the only ``env_id`` it
+    takes); the greedy evaluation episodes (unseen scenes, sampled prompts) log the
+    reach-and-grasp ``eval_return``."""
+    if env_id != lamp_envs.PRETRAIN_ENV_ID:
+        raise ValueError(
+            f"feature-SAC pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}"
+        )
+    config = get_config() if config is None else config
+    check_device(device)
+    record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,
+                     seed=check_run_seed(seed), device=device, prompt_style=prompt_style,
+                     reward_model=reward_model, reward_checkpoint=reward_checkpoint)  # fmt: skip
+    with open_run(logdir, record) as run:
+        if run.done is not None:
+            return run.finished()
+        models = Models(config, reward_model, reward_checkpoint, device)
         venv = make_pretrain_venv(config, models, seed, prompt_style)
         eval_venv = make_pretrain_venv(
             config, models, EVAL_SEED_BASE, prompt_style, config.eval_sub_envs, novelty=False
         )
         agent = new_agent(config, venv, seed, device)
-        return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
+        return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
+                     config.action_repeat, progress, report)  # fmt: skip
 
 
 def choose_instruction(
@@ -312,12 +290,11 @@ def start_finetuning(agent: FeatureSAC, critic: str = "probe", critic_warmup: in
 
 def read_run(logdir: str | Path) -> dict[str, Any]:
     """A feature-SAC logdir's saved settings, with its config as a :class:`FeatureSACConfig`."""
-    path = Path(logdir) / "config.json"
-    if not path.is_file():
+    saved = read_record(logdir)
+    if saved is None:
         raise FileNotFoundError(f"{logdir} holds no feature-SAC run (no config.json)")
-    saved = json.loads(path.read_text())
-    if saved.get("agent") != "feature-sac" or not isinstance(saved.get("config"), dict):
-        raise ValueError(f"{path} is not a feature-SAC run's config")
+    if saved.get("agent") != AGENT or not isinstance(saved.get("config"), dict):
+        raise ValueError(f"{Path(logdir) / 'config.json'} is not a feature-SAC run's config")
     known = {f.name for f in fields(FeatureSACConfig)}
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["config"].items()}
     if "critic_probe" in values:  # runs saved before finetune_critic named the protocol
@@ -327,19 +304,20 @@ def read_run(logdir: str | Path) -> dict[str, Any]:
 
 
 def finetune(
-    pretrained: str | Path,
     env_id: str,
-    steps: int,
     logdir: str | Path,
+    steps: int,
+    pretrained: str | Path,
+    *,
     seed: int = 0,
     instruction: str | None = None,
     tune_instruction: int = 0,
-    eval_every: int = 5_000,
+    eval_every: int = EVAL_EVERY,
     device: str = "cpu",
     progress: bool = True,
-    callbacks: Sequence[BaseCallback] = (),
+    report: Callable[[int], object] | None = None,
     **overrides: Any,
-) -> SAC:
+) -> RunResult:
     """A pretrained agent (its logdir) on ``env_id``'s shaped reward, conditioned on one fixed
     instruction (the task's first, the one given, or the best of ``tune_instruction``).
 
@@ -350,24 +328,29 @@ def finetune(
     checkpoint's). The instruction is embedded by the pretraining's language model.
     """
     _check_task(env_id)
+    check_pretrained(pretrained, AGENT)
     pretrained = Path(pretrained)
     saved = read_run(pretrained)
-    if saved["kind"] != "pretrain":
-        raise ValueError(f"{pretrained} is a {saved['kind']} run, not a pretraining")
-    if not (pretrained / MODEL_FILE).is_file():
-        raise FileNotFoundError(f"{pretrained} has no {MODEL_FILE}: its pretraining did not end")
     model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
     config = replace(saved["config"], **overrides)
+    check_device(device)
+    earlier = read_record(logdir) if Path(logdir).is_dir() else None
     models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
+    agent = None
+    if earlier is not None and instruction is None:  # a resumed run keeps its choice
+        instruction = earlier.get("instruction")
     if instruction is None and tune_instruction > 1:
         probe = make_task_venv(env_id, config, models, seed)
         agent = load_into(new_agent(config, probe, seed, device), model_file)
         instruction, _ = choose_instruction(agent, env_id, config, models, tune_instruction, seed)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
-    with _run_dir(
-        logdir, config, steps, kind="finetune", env_id=env_id, seed=seed,
-        instruction=instruction, pretrained=str(pretrained), **models.settings,
-    ) as logdir:  # fmt: skip
+    record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
+                     seed=check_run_seed(seed), device=device, pretrained=str(pretrained),
+                     instruction=instruction, tune_instruction=tune_instruction,
+                     **models.settings)  # fmt: skip
+    with open_run(logdir, record) as run:
+        if run.done is not None:
+            return run.finished()
         venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
         agent = load_into(new_agent(config, venv, seed, device), model_file)
         start_finetuning(agent, config.finetune_critic, config.critic_warmup)
@@ -375,14 +358,26 @@ def finetune(
         eval_venv = make_task_venv(
             env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs, instruction=instruction
         )
-        return _learn(agent, eval_venv, config, steps, logdir, eval_every, progress, callbacks)
+        return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
+                     config.action_repeat, progress, report)  # fmt: skip
+
+
+def with_novelty(config: FeatureSACConfig, alpha: float, novelty: str) -> FeatureSACConfig:
+    """``config`` pretraining on ``alpha * r_novelty + (1 - alpha) * r_LAMP`` with the novelty
+    ``novelty`` names (an experiment's arm)."""
+    return replace(config, alpha=alpha, novelty=novelty)
 
 
 __all__ = [
+    "AGENT",
+    "DEFAULT_PRESET",
     "MODEL_FILE",
+    "PRESETS",
+    "FeatureSACConfig",
     "Models",
     "choose_instruction",
     "finetune",
+    "get_config",
     "make_pretrain_venv",
     "make_task_venv",
     "new_agent",
@@ -390,4 +385,5 @@ __all__ = [
     "read_run",
     "start_finetuning",
     "train_from_scratch",
+    "with_novelty",
 ]

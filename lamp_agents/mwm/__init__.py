@@ -7,7 +7,8 @@
     agent.py         the composition and one update; acting in an env
     checkpoint.py    named, shape-checked checkpoints
     replay.py        the episode replay (saved episodes, VLM relabelling, batches)
-    envs.py, train.py, commands.py   the pretrain / finetune loops and ``lamp pretrain|finetune``
+    envs.py, train.py  the envs, the training loop and its evaluation
+    runs.py          training from scratch, pretraining, finetuning (``lamp ... --agent mwm``)
 """
 
 from lamp_agents.mwm.agent import MWMAgent

@@ -34,6 +34,7 @@ class MWMConfig(SideBySideEvaluation):
     image_size: int = 128  # MAE image size; the env renders at this size
     camera_keys: tuple[str, ...] = ("image_front", "image_wrist")
     state_key: str = "state"
+    max_episode_steps: int = 150  # the envs' own episode length
     lang_key: str = "lang_embedding"
     # --- representation: "mae" (the paper's, trained on the replay) or a lamp_rewards model
     # name (e.g. "builtin") whose frozen frame tower gives one token per view; then no MAE exists
@@ -109,7 +110,6 @@ class MWMConfig(SideBySideEvaluation):
     replay_capacity: int = 2_000_000
     # --- bookkeeping -----------------------------------------------------------------------
     checkpoint_every: int = 10_000  # env steps; checkpoints land at the next episode end
-    eval_every: int = 10_000
     eval_episodes: int = 5
     eval_envs: int = 20  # of those, how many run side by side (one batched policy step)
     log_every: int = 1_000
@@ -224,7 +224,6 @@ PRESETS: dict[str, MWMConfig] = {
         frame_chunk=0,  # its batches are small: chunks would only add overhead
         imag_chunk=0,
         checkpoint_every=2_000,
-        eval_every=3_000,
         eval_episodes=2,
         log_every=500,
     ),
@@ -267,7 +266,6 @@ PRESETS: dict[str, MWMConfig] = {
         batch=4,
         length=8,
         checkpoint_every=40,
-        eval_every=10**9,
         eval_episodes=1,
         log_every=20,
         bf16=False,
@@ -277,6 +275,8 @@ PRESETS: dict[str, MWMConfig] = {
 }
 
 
+DEFAULT_PRESET = "small"  # what get_config(), lamp and the experiment's "default" give
+
 # "small" on the frozen built-in frame tower instead of the MAE (one 128-d token per view, read
 # out to 32 dims): no MAE step, and an update every 5 env steps instead of 10.
 PRESETS["small-features"] = replace(
@@ -285,15 +285,15 @@ PRESETS["small-features"] = replace(
 )  # fmt: skip
 
 
-def get_config(preset: str = "paper", **overrides: Any) -> MWMConfig:
-    """A preset with ``overrides`` (``None`` values are ignored); clear error on unknown names."""
+def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> MWMConfig:
+    """A preset with fields replaced; unknown preset or field names raise a ``ValueError``."""
     if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+        raise ValueError(f"unknown MWM preset {preset!r}; choose from {sorted(PRESETS)}")
     names = {f.name for f in fields(MWMConfig)}
     unknown = sorted(set(overrides) - names)
     if unknown:
         raise ValueError(f"unknown MWM config field(s) {unknown}")
-    return replace(PRESETS[preset], **{k: v for k, v in overrides.items() if v is not None})
+    return replace(PRESETS[preset], **overrides)
 
 
 def config_to_dict(config: MWMConfig) -> dict[str, Any]:
@@ -311,6 +311,7 @@ def config_from_dict(values: dict[str, Any]) -> MWMConfig:
 
 
 __all__ = [
+    "DEFAULT_PRESET",
     "EXPLORATIONS",
     "PRESETS",
     "MWMConfig",

@@ -30,7 +30,7 @@ that tracks the reward with a value that does not points at the actor-critic, an
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ import torch
 import lamp_envs
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
+from lamp_agents.mwm.config import MWMConfig
 from lamp_agents.mwm.envs import lamp_spaces, make_env
 from lamp_agents.mwm.replay import EpisodeRecorder, Replay, saved_episodes
 from lamp_agents.mwm.world_model import RSSM
@@ -128,14 +129,13 @@ def return_to_go(reward: np.ndarray, discount: float) -> np.ndarray:
 def expert_episodes(
     env_id: str,
     model: RewardModel,
-    image_size: int,
+    config: MWMConfig,
     instruction: str,
     episodes: int,
-    max_episode_steps: int | None = None,
 ) -> list[dict[str, np.ndarray]]:
-    """``episodes`` scripted-expert episodes in the replay's layout, on held-out layouts."""
-    env = make_env(env_id, model, image_size, instruction=instruction,
-                   max_episode_steps=max_episode_steps)  # fmt: skip
+    """``episodes`` scripted-expert episodes in the replay's layout, on held-out layouts (at
+    ``config``'s image size and episode length)."""
+    env = make_env(env_id, model, config, instruction=instruction)
     expert, recorder, out = lamp_envs.make_expert(env), EpisodeRecorder(), []
     try:
         for index in range(episodes):
@@ -302,11 +302,11 @@ def diagnose(
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     config = checkpoint_config(state)
+    if max_episode_steps is not None:
+        config = replace(config, max_episode_steps=max_episode_steps)
     model = load_reward_model() if reward_model is None else reward_model
     env_id, instruction = state["env_id"], state["instruction"]
-    recorded = expert_episodes(
-        env_id, model, config.image_size, instruction, episodes, max_episode_steps
-    )
+    recorded = expert_episodes(env_id, model, config, instruction, episodes)
     lang_dim = recorded[0][config.lang_key].shape[-1]
     proprio_dim = recorded[0][config.state_key].shape[-1]
     action_dim = recorded[0]["action"].shape[-1]

@@ -23,38 +23,32 @@ from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel
 def make_env(
     env_id: str,
     model: RewardModel,
-    image_size: int,
+    config: MWMConfig,
     prompt_style: int = DEFAULT_PROMPT_STYLE,
     instruction: str | None = None,
     render: bool = False,
-    max_episode_steps: int | None = None,
 ) -> InstructionWrapper:
-    """A lamp env at ``image_size``, instruction-conditioned (see :class:`InstructionWrapper`)."""
+    """A lamp env at ``config``'s image size and episode length, instruction-conditioned (see
+    :class:`InstructionWrapper`)."""
     if env_id not in lamp_envs.ENV_IDS:
         raise ValueError(f"unknown env {env_id!r}; lamp envs: {', '.join(lamp_envs.ENV_IDS)}")
-    kwargs: dict[str, Any] = {"image_size": image_size}
+    kwargs: dict[str, Any] = {"image_size": config.image_size,
+                              "max_episode_steps": config.max_episode_steps}  # fmt: skip
     if render:
         kwargs["render_mode"] = "rgb_array"
-    if max_episode_steps is not None:
-        kwargs["max_episode_steps"] = max_episode_steps
     env = gym.make(env_id, **kwargs)
     return InstructionWrapper(env, model, instruction=instruction, prompt_style=prompt_style)
 
 
 def make_eval_envs(
-    env_id: str,
-    model: RewardModel,
-    config: MWMConfig,
-    max_episode_steps: int | None = None,
-    **instruction: Any,
+    env_id: str, model: RewardModel, config: MWMConfig, **instruction: Any
 ) -> list[InstructionWrapper]:
     """``config.eval_sub_envs`` envs for side-by-side evaluation; the first renders the GIF.
     ``instruction`` is :func:`make_env`'s ``prompt_style`` or ``instruction``."""
     return [
-        make_env(env_id, model, config.image_size, render=index == 0,
-                 max_episode_steps=max_episode_steps, **instruction)
+        make_env(env_id, model, config, render=index == 0, **instruction)
         for index in range(config.eval_sub_envs)
-    ]  # fmt: skip
+    ]
 
 
 def lamp_spaces(
@@ -73,4 +67,4 @@ def lamp_spaces(
     return observation, spaces.Box(-1, 1, (action_dim,), np.float32)
 
 
-__all__ = ["lamp_spaces", "make_env"]
+__all__ = ["lamp_spaces", "make_env", "make_eval_envs"]

@@ -1,5 +1,6 @@
-"""Greedy evaluation of SB3 agents on layouts no training episode used, as callbacks that
-write one ``curve.csv`` row per evaluation, and a progress bar; shared by every SB3 agent.
+"""Greedy evaluation of SB3 agents on layouts no training episode used, the callback that
+reports env steps, and a progress bar; shared by every SB3 agent (their runs:
+:mod:`lamp_agents.sb3.runs`).
 
 Evaluation layouts are reset seeds ``EVAL_SEED_BASE + i`` (:mod:`lamp_envs.seeds`), outside
 every training env's (training envs are seeded ``seed + rank`` once, then draw layouts from
@@ -8,10 +9,7 @@ their own generator).
 
 from __future__ import annotations
 
-import csv
-import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -20,9 +18,6 @@ from stable_baselines3.common.vec_env import VecEnv
 from tqdm import tqdm
 
 from lamp_envs.seeds import EVAL_SEED_BASE
-
-CURVE_FILE = "curve.csv"
-CURVE_COLUMNS = ("step", "success_rate", "return", "eval_return", "seconds")
 
 
 def evaluate(
@@ -62,54 +57,6 @@ def evaluate(
     }
 
 
-class EvaluationCallback(BaseCallback):
-    """Every ``every`` env steps (and at the end): greedy evaluation, one ``curve.csv`` row.
-
-    ``action_repeat`` env steps make one agent step (SB3's ``num_timesteps``); ``step`` and
-    ``every`` count env steps."""
-
-    def __init__(
-        self, venv: VecEnv, episodes: int, every: int, curve: Path, verbose: int,
-        action_repeat: int = 1,
-    ) -> None:  # fmt: skip
-        super().__init__(verbose)
-        self.venv, self.episodes, self.every, self.curve = venv, episodes, every, curve
-        self.action_repeat = action_repeat
-        self.start = time.monotonic()
-        self.last_step = -1
-
-    @property
-    def env_steps(self) -> int:
-        return self.num_timesteps * self.action_repeat
-
-    def _evaluate(self) -> None:
-        if self.env_steps == self.last_step:
-            return
-        self.last_step = self.env_steps
-        scores = evaluate(self.model, self.venv, self.episodes)
-        row = {"step": self.env_steps, **scores, "seconds": time.monotonic() - self.start}
-        new = not self.curve.exists()
-        with self.curve.open("a", newline="") as file:
-            writer = csv.DictWriter(file, fieldnames=CURVE_COLUMNS)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-        if self.verbose:
-            tqdm.write(
-                f"step {row['step']:>7}  success {row['success_rate']:.2f}  "
-                f"return {row['return']:8.2f}  {row['seconds']:6.0f} s"
-            )
-
-    def _on_step(self) -> bool:
-        per_step = self.training_env.num_envs * self.action_repeat
-        if self.every > 0 and self.env_steps % self.every < per_step:
-            self._evaluate()
-        return True
-
-    def _on_training_end(self) -> None:
-        self._evaluate()
-
-
 class StepReporter(BaseCallback):
     """Passes the env steps of every ``step()`` on to ``report`` (a progress bar's ``update``,
     an experiment's shared counter); ``action_repeat`` env steps make one agent step."""
@@ -132,10 +79,7 @@ def progress_bar(
 
 
 __all__ = [
-    "CURVE_COLUMNS",
-    "CURVE_FILE",
     "EVAL_SEED_BASE",
-    "EvaluationCallback",
     "StepReporter",
     "evaluate",
     "progress_bar",

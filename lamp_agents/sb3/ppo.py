@@ -1,5 +1,6 @@
-"""SB3 PPO on pixels as an experiment agent: its config, LAMP pretraining with RND novelty, and
-from-scratch or finetuned task training, each evaluated greedily on held-out layouts.
+"""SB3 PPO on pixels (``--agent ppo``): its config, LAMP pretraining with RND novelty, and
+from-scratch or finetuned task training, each evaluated greedily on held-out layouts; its runs
+keep the run contract (:mod:`lamp_agents.common.runs`, :mod:`lamp_agents.sb3.runs`).
 
 The baseline the package started with, kept for comparison: PPO's conv encoder trains from
 pixels, where feature-SAC's encoder is frozen.
@@ -7,27 +8,28 @@ pixels, where feature-SAC's encoder is frozen.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
-from lamp_agents.common.files import replacing
+from lamp_agents.common.devices import check_device
+from lamp_agents.common.runs import EVAL_EVERY, RunResult, check_pretrained, open_run, run_record
 from lamp_agents.common.settings import SideBySideEvaluation, check_finite, check_positive
-from lamp_agents.sb3.evaluation import CURVE_FILE, EvaluationCallback
-from lamp_agents.sb3.finetune import finetune, make_instructed_venv
+from lamp_agents.sb3.finetune import load_for_finetuning, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
+from lamp_agents.sb3.runs import MODEL_FILE, learn
 from lamp_envs.seeds import EVAL_SEED_BASE, check_run_seed
-from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel
+from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
-MODEL_FILE = "model.zip"
+AGENT = "ppo"
+DEFAULT_PRESET = "default"
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,7 @@ class PPOConfig(SideBySideEvaluation):
     learning_rate: float = 3e-4
     gamma: float = 0.99
     ent_coef: float = 0.0
+    alpha: float = 0.9  # pretraining: r = alpha * r_RND + (1 - alpha) * r_LAMP
     image_size: int = 64
     max_episode_steps: int = 150
     eval_episodes: int = 20
@@ -56,6 +59,8 @@ class PPOConfig(SideBySideEvaluation):
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.ent_coef < 0:
             raise ValueError(f"ent_coef must be >= 0, got {self.ent_coef}")
 
@@ -79,7 +84,7 @@ PRESETS: dict[str, PPOConfig] = {
 }
 
 
-def get_config(preset: str = "default", **overrides: Any) -> PPOConfig:
+def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> PPOConfig:
     """A preset with fields replaced; unknown preset or field names raise a ``ValueError``."""
     if preset not in PRESETS:
         raise ValueError(f"unknown PPO preset {preset!r}; choose from {sorted(PRESETS)}")
@@ -89,88 +94,172 @@ def get_config(preset: str = "default", **overrides: Any) -> PPOConfig:
         raise ValueError(f"bad PPOConfig field: {error}") from error
 
 
-def _learn(
-    agent: PPO,
-    eval_venv: VecEnv,
-    config: PPOConfig,
-    steps: int,
-    folder: Path,
-    eval_every: int,
-    callbacks: Sequence[BaseCallback],
-) -> PPO:
-    curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
-    try:
-        agent.learn(total_timesteps=steps, callback=CallbackList([curve, *callbacks]))
-    finally:
-        eval_venv.close()  # its pybullet clients: a worker runs many units
-    with replacing(folder / MODEL_FILE) as tmp:
-        agent.save(tmp)
-    return agent
-
-
 def _task_venv(
-    env_id: str, config: PPOConfig, model: RewardModel, seed: int, n_envs: int = 1
-) -> VecEnv:
+    env_id: str, config: PPOConfig, model: RewardModel, seed: int, n_envs: int = 1,
+    instruction: str | None = None,
+) -> VecEnv:  # fmt: skip
     return make_instructed_venv(
-        env_id, model, n_envs=n_envs, seed=seed, env_kwargs=config.env_kwargs()
+        env_id, model, instruction, n_envs=n_envs, seed=seed, env_kwargs=config.env_kwargs()
     )
 
 
-def pretrain(
-    config: PPOConfig, alpha: float, novelty: str, steps: int, folder: Path, model: RewardModel,
-    seed: int = 0, prompt_style: int = DEFAULT_PROMPT_STYLE, eval_every: int = 5_000,
-    device: str = "cpu", callbacks: Sequence[BaseCallback] = (),
-) -> PPO:  # fmt: skip
-    """PPO on ``alpha * r_RND + (1 - alpha) * r_LAMP``; evaluations log the pretraining env's
-    reach-and-grasp return on unseen scenes."""
-    seed = check_run_seed(seed)
-    if novelty != "rnd" and alpha > 0:
-        raise ValueError(f"PPO's novelty is RND only, got {novelty!r}")
-    env_kwargs = {"max_episode_steps": config.max_episode_steps}
-    venv = make_pretrain_venv(
-        lamp_envs.PRETRAIN_ENV_ID, n_envs=1, alpha=alpha, model=model,
-        prompt_style=prompt_style, image_size=config.image_size, seed=seed, env_kwargs=env_kwargs,
-    )  # fmt: skip
-    eval_venv = make_vec_env(
-        lamp_envs.PRETRAIN_ENV_ID, n_envs=config.eval_sub_envs, seed=EVAL_SEED_BASE,
-        env_kwargs={"image_size": config.image_size, **env_kwargs},
-    )  # fmt: skip
-    eval_venv = LanguageRewardVecWrapper(eval_venv, model, prompt_style=prompt_style, seed=seed)
-    agent = PPO(
+def _new_agent(config: PPOConfig, venv: VecEnv, seed: int, device: str) -> PPO:
+    return PPO(
         "MultiInputPolicy", venv, seed=seed, device=device,
         policy_kwargs={"share_features_extractor": False}, **config.ppo_kwargs(),
     )  # fmt: skip
-    return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
 
 
-def train(
-    env_id: str, config: PPOConfig, steps: int, folder: Path, model: RewardModel,
-    pretrained: Path | None = None, seed: int = 0, eval_every: int = 5_000,
-    device: str = "cpu", callbacks: Sequence[BaseCallback] = (),
-) -> PPO:  # fmt: skip
-    """From scratch (every part trained), or finetuning ``pretrained`` (its ``model.zip``) with
-    the critic's body frozen, conditioned on the task's first instruction."""
-    seed = check_run_seed(seed)
-    eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_sub_envs)
-    if pretrained is None:
-        agent = PPO(
-            "MultiInputPolicy", _task_venv(env_id, config, model, seed), seed=seed,
-            device=device, policy_kwargs={"share_features_extractor": False},
-            **config.ppo_kwargs(),
+def _check_task(env_id: str) -> None:
+    if env_id not in lamp_envs.TASK_ENV_IDS:
+        tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
+        raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
+
+
+def _record(kind: str, config: PPOConfig, **settings: Any) -> dict[str, Any]:
+    return run_record(AGENT, kind, config, PRESETS, **settings)
+
+
+def train_from_scratch(
+    env_id: str,
+    logdir: str | Path,
+    steps: int,
+    config: PPOConfig | None = None,
+    *,
+    seed: int = 0,
+    reward_model: str = "builtin",
+    reward_checkpoint: str | None = None,
+    eval_every: int = EVAL_EVERY,
+    device: str = "cpu",
+    progress: bool = True,
+    report: Callable[[int], object] | None = None,
+) -> RunResult:
+    """Every part trained on ``env_id``'s shaped reward, conditioned on the task's first
+    instruction (embedded by ``reward_model``)."""
+    _check_task(env_id)
+    config = get_config() if config is None else config
+    check_device(device)
+    record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
+                     seed=check_run_seed(seed), device=device, reward_model=reward_model,
+                     reward_checkpoint=reward_checkpoint)  # fmt: skip
+    with open_run(logdir, record) as run:
+        if run.done is not None:
+            return run.finished()
+        model = load_reward_model(reward_model, reward_checkpoint, device=device)
+        eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_sub_envs)
+        agent = _new_agent(config, _task_venv(env_id, config, model, seed), seed, device)
+        return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
+                     progress=progress, report=report)  # fmt: skip
+
+
+def pretrain(
+    env_id: str,
+    logdir: str | Path,
+    steps: int,
+    config: PPOConfig | None = None,
+    *,
+    seed: int = 0,
+    prompt_style: int = DEFAULT_PROMPT_STYLE,
+    reward_model: str = "builtin",
+    reward_checkpoint: str | None = None,
+    eval_every: int = EVAL_EVERY,
+    device: str = "cpu",
+    progress: bool = True,
+    report: Callable[[int], object] | None = None,
+) -> RunResult:
+    """PPO on ``LampPretrain-v0``'s ``alpha * r_RND + (1 - alpha) * r_LAMP`` (the only
+    ``env_id`` it takes); evaluations log its reach-and-grasp return on unseen scenes."""
+    if env_id != lamp_envs.PRETRAIN_ENV_ID:
+        raise ValueError(f"PPO pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}")
+    config = get_config() if config is None else config
+    check_device(device)
+    record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,
+                     seed=check_run_seed(seed), device=device, prompt_style=prompt_style,
+                     reward_model=reward_model, reward_checkpoint=reward_checkpoint)  # fmt: skip
+    with open_run(logdir, record) as run:
+        if run.done is not None:
+            return run.finished()
+        model = load_reward_model(reward_model, reward_checkpoint, device=device)
+        env_kwargs = {"max_episode_steps": config.max_episode_steps}
+        venv = make_pretrain_venv(
+            env_id, n_envs=1, alpha=config.alpha, model=model, prompt_style=prompt_style,
+            image_size=config.image_size, seed=seed, env_kwargs=env_kwargs,
         )  # fmt: skip
-        return _learn(agent, eval_venv, config, steps, folder, eval_every, callbacks)
-    curve = EvaluationCallback(eval_venv, config.eval_episodes, eval_every, folder / CURVE_FILE, 0)
-    try:
-        agent = finetune(
-            pretrained / MODEL_FILE, env_id, total_timesteps=steps, probe_critic=True,
-            seed=seed, model=model, env_kwargs=config.env_kwargs(), device=device,
-            callback=CallbackList([curve, *callbacks]), **config.ppo_kwargs(),
+        eval_venv = make_vec_env(
+            env_id, n_envs=config.eval_sub_envs, seed=EVAL_SEED_BASE,
+            env_kwargs={"image_size": config.image_size, **env_kwargs},
         )  # fmt: skip
-    finally:
-        eval_venv.close()
-    with replacing(folder / MODEL_FILE) as tmp:
-        agent.save(tmp)
-    return agent
+        eval_venv = LanguageRewardVecWrapper(eval_venv, model, prompt_style=prompt_style, seed=seed)
+        agent = _new_agent(config, venv, seed, device)
+        return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
+                     progress=progress, report=report)  # fmt: skip
 
 
-__all__ = ["PRESETS", "PPOConfig", "get_config", "pretrain", "train"]
+def read_run(logdir: str | Path) -> dict[str, Any]:
+    """A PPO logdir's saved settings, with its config as a :class:`PPOConfig`."""
+    saved = check_pretrained(logdir, AGENT)
+    return saved | {"config": get_config("default", **saved["config"])}
+
+
+def finetune(
+    env_id: str,
+    logdir: str | Path,
+    steps: int,
+    pretrained: str | Path,
+    *,
+    seed: int = 0,
+    instruction: str | None = None,
+    tune_instruction: int = 0,
+    eval_every: int = EVAL_EVERY,
+    device: str = "cpu",
+    progress: bool = True,
+    report: Callable[[int], object] | None = None,
+    **overrides: Any,
+) -> RunResult:
+    """A pretrained PPO (its logdir) on ``env_id``'s shaped reward with the critic's body
+    frozen, conditioned on one instruction (the task's first, or the one given) embedded by
+    the pretraining's language model; ``overrides`` replace config fields."""
+    _check_task(env_id)
+    if tune_instruction:
+        raise ValueError("tune_instruction is not built for the PPO agent: give --instruction")
+    saved = read_run(pretrained)
+    config = replace(saved["config"], **overrides)
+    check_device(device)
+    instruction = instruction or lamp_envs.instructions(env_id)[0]
+    settings = {k: saved[k] for k in ("reward_model", "reward_checkpoint")}
+    record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
+                     seed=check_run_seed(seed), device=device, pretrained=str(pretrained),
+                     instruction=instruction, tune_instruction=tune_instruction,
+                     **settings)  # fmt: skip
+    with open_run(logdir, record) as run:
+        if run.done is not None:
+            return run.finished()
+        model = load_reward_model(*settings.values(), device=device)
+        venv = _task_venv(env_id, config, model, seed, instruction=instruction)
+        agent = load_for_finetuning(Path(pretrained) / MODEL_FILE, venv, probe_critic=True,
+                                    device=device, **config.ppo_kwargs())  # fmt: skip
+        agent.set_random_seed(seed)
+        eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_sub_envs,
+                               instruction)  # fmt: skip
+        return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
+                     progress=progress, report=report)  # fmt: skip
+
+
+def with_novelty(config: PPOConfig, alpha: float, novelty: str) -> PPOConfig:
+    """``config`` pretraining on ``alpha * r_RND + (1 - alpha) * r_LAMP``: RND is PPO's only
+    novelty, so it stands for the one ``novelty`` names (an experiment's arm)."""
+    return replace(config, alpha=alpha)
+
+
+__all__ = [
+    "AGENT",
+    "DEFAULT_PRESET",
+    "PRESETS",
+    "PPOConfig",
+    "finetune",
+    "get_config",
+    "pretrain",
+    "read_run",
+    "train_from_scratch",
+    "with_novelty",
+]

@@ -8,7 +8,9 @@ import json
 import pytest
 
 from lamp_agents.cli import build_parser, main
-from lamp_agents.mwm import commands as mwm_commands
+from lamp_agents.common import commands
+from lamp_agents.common.registry import AGENTS
+from lamp_agents.common.runs import EVAL_EVERY
 
 RUN = ["train", "--agent", "mwm", "--env", "LampReachTarget-v0", "--logdir", "unused"]
 
@@ -20,14 +22,18 @@ def refused(argv: list[str], capsys: pytest.CaptureFixture) -> str:
     return capsys.readouterr().err
 
 
-def test_mwm_takes_eval_every_as_its_config_field() -> None:
-    # it was feature-SAC's only: an MWM run evaluated at its config's interval instead
-    args = build_parser().parse_args([*RUN, "--preset", "tiny", "--eval-every", "20"])
-    assert mwm_commands.config(args).eval_every == 20
-    args = build_parser().parse_args([*RUN, "--eval-every", "20", "--set", "eval_every=40"])
-    with pytest.raises(ValueError, match="^--eval-every and --set eval_every disagree: give one$"):
-        mwm_commands.config(args)
-    assert mwm_commands.config(build_parser().parse_args(RUN)).eval_every == 3_000  # small's
+def test_the_run_flags_mean_the_same_for_every_agent() -> None:
+    # --max-episode-steps was a config field of one agent and an argument of the other, and
+    # --eval-every was ignored by MWM
+    for agent in AGENTS:
+        argv = ["train", "--agent", agent, "--env", "LampReachTarget-v0", "--logdir", "unused"]
+        args = build_parser().parse_args([*argv, "--max-episode-steps", "20"])
+        assert commands.config(args).max_episode_steps == 20
+        assert build_parser().parse_args(argv).eval_every == EVAL_EVERY
+    args = build_parser().parse_args([*RUN, "--max-episode-steps", "20",
+                                      "--set", "max_episode_steps=40"])  # fmt: skip
+    with pytest.raises(ValueError, match="^--max-episode-steps and --set max_episode_steps"):
+        commands.config(args)
 
 
 def test_plot_options_that_its_logdirs_do_not_take(tmp_path, capsys) -> None:
@@ -44,7 +50,7 @@ def test_plot_options_that_its_logdirs_do_not_take(tmp_path, capsys) -> None:
     assert "--bootstrap-reps is for an experiment's logdir" in err and not (run / "c.png").exists()
 
 
-def test_feature_sac_finetuning_takes_no_other_language_model(tmp_path, capsys) -> None:
+def test_finetuning_takes_no_other_language_model(tmp_path, capsys) -> None:
     pre = tmp_path / "pre"
     pre.mkdir()
     saved = {"agent": "feature-sac", "kind": "pretrain", "config": {},

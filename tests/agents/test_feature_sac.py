@@ -19,6 +19,7 @@ from lamp_agents.feature_sac import train
 from lamp_agents.feature_sac.config import get_config
 from lamp_agents.feature_sac.features import FEATURES_KEY, FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
+from lamp_envs import PRETRAIN_ENV_ID
 from tests.deadlines import deadline
 
 warnings.filterwarnings("ignore", category=UserWarning)
@@ -109,7 +110,9 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     scratch.learn(steps)
     assert all(not torch.equal(a, b) for a, b in zip(before, critic_bodies(scratch), strict=True))
 
-    pretrained = train.pretrain(TINY, 80, tmp_path / "pre", eval_every=10_000, progress=False)
+    pretrained = train.pretrain(
+        PRETRAIN_ENV_ID, tmp_path / "pre", 80, TINY, eval_every=10_000, progress=False
+    ).agent
     bodies, heads = critic_bodies(pretrained), critic_heads(pretrained)
     probe = SAC.load(tmp_path / "pre" / "model.zip")
     train.start_finetuning(probe)  # fresh linear heads on the frozen bodies, temperature 1.0
@@ -118,13 +121,9 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     for q, target in zip(probe.critic.q_networks, probe.critic_target.q_networks, strict=True):
         torch.testing.assert_close(q[-1].weight, target[-1].weight)
     tuned = train.finetune(
-        tmp_path / "pre",
-        "LampPushButton-v0",
-        steps,
-        tmp_path / "ft",
-        eval_every=10_000,
+        "LampPushButton-v0", tmp_path / "ft", steps, tmp_path / "pre", eval_every=10_000,
         progress=False,
-    )
+    ).agent  # fmt: skip
     for a, b in zip(bodies, critic_bodies(tuned), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert all(not torch.equal(a, b) for a, b in zip(heads, critic_heads(tuned), strict=True))
@@ -134,8 +133,10 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
     assert saved["kind"] == "finetune" and saved["instruction"] == "push the red button"
     rows = (tmp_path / "ft" / "curve.csv").read_text().splitlines()
     assert rows[0].startswith("step,success_rate") and rows[-1].startswith(f"{steps},")
-    whole = train.finetune(tmp_path / "pre", "LampPushButton-v0", steps, tmp_path / "whole",
-                           eval_every=10_000, progress=False, finetune_critic="bodies")  # fmt: skip
+    whole = train.finetune(
+        "LampPushButton-v0", tmp_path / "whole", steps, tmp_path / "pre", eval_every=10_000,
+        progress=False, finetune_critic="bodies",
+    ).agent  # fmt: skip
     assert all(not torch.equal(a, b) for a, b in zip(bodies, critic_bodies(whole), strict=True))
 
 
@@ -163,7 +164,7 @@ def test_bad_settings_are_refused_clearly(tmp_path):
     with pytest.raises(ValueError, match="no_such_field"):
         get_config("tiny", no_such_field=1)
     with pytest.raises(ValueError, match="not a lamp downstream task"):
-        train.train_from_scratch("LampPretrain-v0", TINY, 10, tmp_path)
+        train.train_from_scratch("LampPretrain-v0", tmp_path, 10, TINY)
     with pytest.raises(ValueError, match="novelty must be one of"):
         get_config("tiny", novelty="icm")
     for field, value, message in [
@@ -297,6 +298,7 @@ def open_simulators() -> int:
 def test_a_run_closes_its_evaluation_envs(tmp_path, models):
     before = open_simulators()
     config = get_config("tiny", max_episode_steps=10, eval_envs=2)
-    agent = train.train_from_scratch("LampReachTarget-v0", config, 20, tmp_path, progress=False)
+    run = train.train_from_scratch("LampReachTarget-v0", tmp_path, 20, config, progress=False)
+    agent = run.agent
     assert open_simulators() == before + 1  # the agent's own training env, still usable
     agent.learn(5)

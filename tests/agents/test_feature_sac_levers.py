@@ -129,8 +129,8 @@ def test_action_repeat_sums_rewards_and_stops_where_the_episode_ends():
 def test_a_run_with_action_repeat_counts_env_steps(tmp_path):
     config = get_config("tiny", max_episode_steps=20, action_repeat=2, learning_starts=20)
     agent = train.train_from_scratch(
-        "LampReachTarget-v0", config, 80, tmp_path / "run", eval_every=40, progress=False
-    )
+        "LampReachTarget-v0", tmp_path / "run", 80, config, eval_every=40, progress=False
+    ).agent
     assert agent.num_timesteps == 40  # agent steps, two env steps each
     lines = (tmp_path / "run" / "curve.csv").read_text().splitlines()
     assert [line.split(",")[0] for line in lines[1:]] == ["40", "80"]
@@ -157,8 +157,8 @@ def test_layer_norm_critics_keep_a_linear_head_that_the_probe_leaves_trainable(t
 def test_gradient_steps_set_the_update_ratio(tmp_path):
     config = get_config("tiny", max_episode_steps=20, gradient_steps=3, learning_starts=20)
     agent = train.train_from_scratch(
-        "LampReachTarget-v0", config, 50, tmp_path / "run", eval_every=0, progress=False
-    )
+        "LampReachTarget-v0", tmp_path / "run", 50, config, eval_every=10_000, progress=False
+    ).agent
     assert agent._n_updates == 3 * (50 - 20)
 
 
@@ -337,7 +337,7 @@ def test_a_device_this_build_lacks_is_refused_by_the_python_api_before_any_file(
 
     config = get_config("tiny")
     with pytest.raises(ValueError, match="mps"):
-        train.train_from_scratch("LampReachTarget-v0", config, 10, tmp_path / "run", device="mps")
+        train.train_from_scratch("LampReachTarget-v0", tmp_path / "run", 10, config, device="mps")
     assert not (tmp_path / "run").exists()
     tiny = mwm_config("tiny")
     with pytest.raises(ValueError, match="mps"):

@@ -229,8 +229,8 @@ class _SeedLog(gym.Wrapper):
 
 def test_evaluation_runs_its_layouts_side_by_side_in_waves(tmp_path):
     model = load_reward_model()
-    config = get_config("tiny", eval_episodes=3, eval_envs=2)
-    envs = make_eval_envs(TASK, model, config, EPISODE, instruction=instructions(TASK)[0])
+    config = get_config("tiny", eval_episodes=3, eval_envs=2, max_episode_steps=EPISODE)
+    envs = make_eval_envs(TASK, model, config, instruction=instructions(TASK)[0])
     assert len(envs) == config.eval_sub_envs == 2
     seeds = [[], []]
     logged = [_SeedLog(env, log) for env, log in zip(envs, seeds, strict=True)]
@@ -272,7 +272,7 @@ def test_training_from_scratch_through_the_cli(tmp_path, capsys):
     assert state["instruction"] == "reach the red target" and "explorer" not in state["parts"]
     with pytest.raises(SystemExit):
         main(_cli("train", "--env", "LampPretrain-v0", "--logdir", str(tmp_path / "bad")))
-    assert "is not a downstream task" in capsys.readouterr().err
+    assert "is not a lamp downstream task" in capsys.readouterr().err
 
 
 def test_finetuning_linear_probes_the_critic():
@@ -349,7 +349,7 @@ def test_pretrain_then_finetune_through_the_cli(tmp_path, capsys):
     episode = replay.sample(1, EPISODE + 1)
     assert {"reward", "vlm_reward", "lang_embedding"} <= set(episode)
     assert (pre / "metrics.csv").read_text().count("train") >= 1
-    args = ["finetune", "--agent", "mwm", "--checkpoint", str(pre / "checkpoint.pt"), "--env",
+    args = ["finetune", "--agent", "mwm", "--checkpoint", str(pre), "--env",
             "LampReachTarget-v0", "--steps", "36", "--logdir", str(fin), "--tune-instruction", "2",
             "--max-episode-steps", str(EPISODE), "--no-progress"]
     assert main(args) == 0
@@ -391,7 +391,7 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["finetune", "--agent", "mwm", "--checkpoint", str(tmp_path / "none.pt"), "--env",
               "LampReachTarget-v0", "--logdir", str(tmp_path / "f")])
-    assert "no MWM checkpoint" in capsys.readouterr().err
+    assert "none.pt holds no lamp run (no config.json)" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # -1 used to run forever, growing memory
         main(["pretrain", "--agent", "mwm", "--max-episode-steps", "-1", "--logdir",
               str(tmp_path / "p")])
@@ -403,7 +403,7 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["finetune", "--agent", "mwm", "--checkpoint", str(checkpoint), "--preset", "small",
               "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "f")])
-    assert "pretrained with preset 'tiny', not 'small'" in capsys.readouterr().err
+    assert "finetuning takes the pretraining's config: use --set" in capsys.readouterr().err
 
 
 def test_a_running_pretraining_locks_its_logdir_and_a_killed_one_resumes(tmp_path, capsys):
@@ -443,13 +443,30 @@ def test_a_running_pretraining_locks_its_logdir_and_a_killed_one_resumes(tmp_pat
     assert read_checkpoint(logdir / "checkpoint.pt")["env_steps"] == steps
 
 
-def test_a_resume_makes_the_updates_of_episodes_that_landed_after_the_checkpoint(tmp_path):
+class Killed(BaseException):
+    """What a run killed mid-way dies of (a BaseException: nothing catches it on the way)."""
+
+
+def test_a_resume_makes_the_updates_of_episodes_that_landed_after_the_checkpoint(
+    tmp_path, monkeypatch
+):
+    from lamp_agents.mwm.train import MetricsLog
+
     killed, whole = tmp_path / "killed", tmp_path / "whole"
-    assert main(_cli("pretrain", "--steps", str(4 * EPISODE), "--logdir", str(killed))) == 0
-    early = (killed / "checkpoint.pt").read_bytes()
-    assert main(_cli("pretrain", "--steps", str(6 * EPISODE), "--logdir", str(killed))) == 0
-    # A kill after episodes 4 and 5 landed, before their checkpoint: the replay is ahead of it.
-    (killed / "checkpoint.pt").write_bytes(early)
+    write = MetricsLog.write
+
+    def dying(self, step, kind, values):  # once episode 6 is on disk: checkpoint at episode 4
+        if (kind, step) == ("episode", 6 * EPISODE):
+            raise Killed
+        write(self, step, kind, values)
+
+    monkeypatch.setattr(MetricsLog, "write", dying)
+    with pytest.raises(Killed):
+        main(_cli("pretrain", "--steps", str(8 * EPISODE), "--logdir", str(killed)))
+    monkeypatch.undo()
+    # A kill after episodes 5 and 6 landed, before their checkpoint: the replay is ahead of it.
+    assert read_checkpoint(killed / "checkpoint.pt")["env_steps"] == 4 * EPISODE
+    assert Replay(killed / "replay").num_steps == 6 * EPISODE
     assert main(_cli("pretrain", "--steps", str(8 * EPISODE), "--logdir", str(killed))) == 0
     assert main(_cli("pretrain", "--steps", str(8 * EPISODE), "--logdir", str(whole))) == 0
     resumed, uninterrupted = (read_checkpoint(d / "checkpoint.pt") for d in (killed, whole))

@@ -36,7 +36,7 @@ def test_the_feature_path_has_no_mae_and_makes_no_mae_update(monkeypatch):
         def sample(self, batch, length):
             return {}
 
-    assert train._update(agent, Replay()) == {"wm_loss": 1.0}
+    assert train.update(agent, Replay()) == {"wm_loss": 1.0}
     assert calls == []
 
 
@@ -99,7 +99,7 @@ def test_an_unknown_encoder_is_refused():
 
 
 def test_every_evaluation_runs_on_the_layouts_feature_sac_evaluates_on(tmp_path, monkeypatch):
-    from lamp_agents.mwm import train
+    from lamp_agents.mwm import runs, train
     from lamp_agents.sb3 import evaluation
 
     seeds = []
@@ -109,14 +109,12 @@ def test_every_evaluation_runs_on_the_layouts_feature_sac_evaluates_on(tmp_path,
         return {"success_rate": 0.0, "return": 0.0}
 
     monkeypatch.setattr(train, "evaluate", recording)
-    config = get_config("tiny", eval_every=20, eval_episodes=2)
-    train.train_from_scratch(
-        config, "LampReachTarget-v0", tmp_path / "run", steps=70, max_episode_steps=12,
-        progress=False,
-    )  # fmt: skip
+    config = get_config("tiny", eval_episodes=2, max_episode_steps=12)
+    runs.train_from_scratch(
+        "LampReachTarget-v0", tmp_path / "run", 70, config, eval_every=20, progress=False
+    )
     assert len(seeds) >= 2
     assert set(seeds) == {evaluation.EVAL_SEED_BASE}  # episode i: layout EVAL_SEED_BASE + i
-
 
 
 # --- on frames an env rendered and the replay stored ---------------------------------------

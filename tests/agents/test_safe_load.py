@@ -20,6 +20,7 @@ from lamp_agents.feature_sac import train
 from lamp_agents.feature_sac.config import get_config
 from lamp_agents.sb3 import finetune, load_for_finetuning, make_instructed_venv
 from lamp_agents.sb3.safe_load import BoxShape, load_into, read_model
+from lamp_envs import PRETRAIN_ENV_ID
 from lamp_rewards import load_reward_model
 
 warnings.filterwarnings("ignore", category=UserWarning)
@@ -147,7 +148,8 @@ def test_a_ppo_whose_policy_kwargs_are_pickled_needs_them_given(model, tmp_path)
 def test_lamp_finetune_runs_no_payload_of_a_pretraining(tmp_path, capsys):
     tiny = get_config("tiny", max_episode_steps=10, learning_starts=1)
     pre = tmp_path / "pre"
-    pretrained = train.pretrain(tiny, 2, pre, eval_every=10_000, progress=False)
+    pretrained = train.pretrain(PRETRAIN_ENV_ID, pre, 2, tiny, eval_every=10_000, progress=False)
+    pretrained = pretrained.agent
     marker = tmp_path / "marker"
     plant_payload(pre / train.MODEL_FILE, marker)
     args = ["finetune", "--checkpoint", str(pre), "--env", "LampReachTarget-v0", "--steps", "2"]
@@ -172,8 +174,8 @@ def test_lamp_finetune_runs_no_payload_of_a_pretraining(tmp_path, capsys):
 def test_the_python_finetune_refuses_a_bad_model_file_before_making_its_logdir(tmp_path):
     tiny = get_config("tiny", max_episode_steps=10, learning_starts=1)
     pre = tmp_path / "pre"
-    train.pretrain(tiny, 2, pre, eval_every=10_000, progress=False)
+    train.pretrain(PRETRAIN_ENV_ID, pre, 2, tiny, eval_every=10_000, progress=False)
     replace_entry(pre / train.MODEL_FILE, "policy.pth", {"weight": Payload(tmp_path / "marker")})
     with pytest.raises(ValueError, match="holds more than tensors"):
-        train.finetune(pre, "LampReachTarget-v0", 2, tmp_path / "ft", progress=False)
+        train.finetune("LampReachTarget-v0", tmp_path / "ft", 2, pre, progress=False)
     assert not (tmp_path / "ft").exists() and not (tmp_path / "marker").exists()

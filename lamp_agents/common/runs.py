@@ -1,0 +1,256 @@
+"""The run contract every agent keeps (``lamp train|pretrain|finetune``, any ``--agent``, and
+the experiment's runs): what a run's logdir holds and what re-running a command there does.
+
+A run's logdir holds::
+
+    config.json   the run's settings, one schema for every agent (:func:`run_record`)
+    curve.csv     one row per greedy evaluation (:data:`CURVE_COLUMNS`, :class:`CurveLog`)
+    done.json     written when the run has ended: its env steps and last evaluation
+    the agent's checkpoint, written at every evaluation (and by MWM more often): feature-SAC and
+    PPO ``model.zip``; MWM ``checkpoint.pt`` and ``replay/`` (and its training log
+    ``metrics.csv``)
+
+Re-running the command that made a logdir does nothing where ``done.json`` is there, and
+otherwise resumes from the checkpoint (a killed run); the same logdir with other settings is
+refused with a ``ValueError`` naming each setting that differs (:func:`open_run`). Only the
+device and the package version may change between attempts.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from lamp_agents.common.files import replacing
+from lamp_agents.common.locks import LOCK_FILE, hold_logdir
+
+SCHEMA = "lamp-run/2"
+CONFIG_FILE = "config.json"
+CURVE_FILE = "curve.csv"
+DONE_FILE = "done.json"
+CURVE_COLUMNS = ("step", "success_rate", "return", "eval_return", "seconds")
+EVAL_EVERY = 5_000  # env steps between two evaluations (every run also evaluates at its end)
+MAY_DIFFER = ("device", "version")  # a resumed attempt may run elsewhere, or after an update
+KINDS = ("scratch", "pretrain", "finetune")
+
+
+def package_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("lamp-rl")
+    except PackageNotFoundError:  # a source tree that is not installed
+        return "unknown"
+
+
+def preset_name(config: Any, presets: Mapping[str, Any]) -> str:
+    """The preset ``config`` was made from: the one it differs from in the fewest fields."""
+
+    def differing(preset: Any) -> int:
+        return sum(getattr(config, f.name) != getattr(preset, f.name) for f in fields(config))
+
+    return min(presets, key=lambda name: differing(presets[name]))
+
+
+def run_record(
+    agent: str, kind: str, config: Any, presets: Mapping[str, Any], *, env_id: str, steps: int,
+    eval_every: int, seed: int, device: str, **settings: Any,
+) -> dict[str, Any]:  # fmt: skip
+    """A run's ``config.json``: the agent, the kind of run, the preset and the whole config, the
+    budget, the seed, the device, the package version, and the run's own ``settings`` (reward
+    model, prompt style, instruction, pretraining logdir)."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    for name, value in (("steps", steps), ("eval_every", eval_every)):
+        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return {
+        "schema": SCHEMA, "agent": agent, "kind": kind, "env_id": env_id,
+        "preset": preset_name(config, presets), "steps": steps, "eval_every": eval_every,
+        "seed": seed, **settings, "device": device, "version": package_version(),
+        "config": json.loads(json.dumps(asdict(config))),
+    }  # fmt: skip
+
+
+def read_record(logdir: str | Path) -> dict[str, Any] | None:
+    """A logdir's ``config.json``, or None where it has none."""
+    path = Path(logdir) / CONFIG_FILE
+    if not path.is_file():
+        return None
+    saved = json.loads(path.read_text())
+    if not isinstance(saved, dict):
+        raise ValueError(f"{path} is not a lamp run's config.json")
+    return saved
+
+
+def _flat(record: Mapping[str, Any]) -> dict[str, Any]:
+    flat = {k: v for k, v in record.items() if k != "config" and k not in MAY_DIFFER}
+    return flat | {f"config.{k}": v for k, v in record.get("config", {}).items()}
+
+
+def check_same(logdir: Path, saved: Mapping[str, Any], given: Mapping[str, Any]) -> None:
+    """A ValueError naming every setting in which ``given`` differs from the saved run's."""
+    if saved.get("schema") != SCHEMA:
+        raise ValueError(
+            f"{logdir} holds a run of an older lamp (its config.json is not {SCHEMA}), which "
+            "cannot be resumed: give this run another --logdir"
+        )
+    ours, theirs = _flat(given), _flat(saved)
+    differ = [f"{k}: saved {theirs.get(k)!r}, given {ours.get(k)!r}"
+              for k in sorted(set(ours) | set(theirs)) if ours.get(k) != theirs.get(k)]  # fmt: skip
+    if differ:
+        raise ValueError(
+            f"{logdir} holds a run with other settings ({'; '.join(differ)}): re-run it with "
+            "its own settings, or give another --logdir"
+        )
+
+
+def read_done(logdir: str | Path) -> dict[str, Any] | None:
+    """What ``done.json`` says of a finished run (env steps, last evaluation), or None."""
+    path = Path(logdir) / DONE_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+@dataclass
+class RunResult:
+    """What a run (started, resumed, or found finished) reports; ``agent`` is the trained
+    agent, None where the run had finished before this call."""
+
+    logdir: Path
+    env_steps: int
+    last_eval: dict[str, float] | None
+    agent: Any = None
+
+
+@dataclass
+class OpenRun:
+    """A held run logdir: its record, and whether an earlier attempt is to be resumed or
+    had finished."""
+
+    logdir: Path
+    record: dict[str, Any]
+    resumed: bool
+    done: dict[str, Any] | None
+
+    def finished(self) -> RunResult:
+        """The result of the run that had finished before this call."""
+        assert self.done is not None
+        return RunResult(self.logdir, int(self.done["env_steps"]), self.done["last_eval"])
+
+    def finish(self, env_steps: int, last_eval: dict[str, float] | None, agent: Any) -> RunResult:
+        """Mark the run ended (``done.json``) and return its result."""
+        with replacing(self.logdir / DONE_FILE) as tmp:
+            tmp.write_text(json.dumps({"env_steps": env_steps, "last_eval": last_eval}, indent=2))
+        return RunResult(self.logdir, env_steps, last_eval, agent)
+
+
+def check_pretrained(pretrained: str | Path, agent: str) -> dict[str, Any]:
+    """The record of a finished pretraining of ``agent`` in the logdir ``pretrained``, or a
+    clear error (a file, another agent's run, an unfinished or a task run)."""
+    pretrained = Path(pretrained)
+    if pretrained.is_file():
+        raise ValueError(
+            f"--checkpoint takes a pretraining's logdir (the folder lamp pretrain wrote), not "
+            f"the file {pretrained}: give {pretrained.parent}"
+        )
+    saved = read_record(pretrained)
+    if saved is None:
+        raise FileNotFoundError(f"{pretrained} holds no lamp run (no {CONFIG_FILE})")
+    if saved.get("agent") != agent:
+        raise ValueError(f"{pretrained} is a {saved.get('agent')} run, not a {agent} pretraining")
+    if saved.get("kind") != "pretrain":
+        raise ValueError(f"{pretrained} is a {saved.get('kind')} run, not a pretraining")
+    if read_done(pretrained) is None:
+        raise FileNotFoundError(f"{pretrained} has no {DONE_FILE}: its pretraining did not end")
+    return saved
+
+
+@contextmanager
+def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
+    """Hold ``logdir`` (one process at a time), then: a new run's record is written; an earlier
+    attempt with the same settings is resumed (``resumed``) or, ended, reported (``done``);
+    one with other settings is refused by name (:func:`check_same`)."""
+    with hold_logdir(logdir) as logdir:
+        saved = read_record(logdir)
+        if saved is None:
+            if any(path.name != LOCK_FILE for path in logdir.iterdir()):
+                raise ValueError(f"{logdir} holds files but no {CONFIG_FILE} (not a lamp run, "
+                                 "or an older lamp's): give this run another --logdir")  # fmt: skip
+            with replacing(logdir / CONFIG_FILE) as tmp:
+                tmp.write_text(json.dumps(record, indent=2))
+            yield OpenRun(logdir, record, resumed=False, done=None)
+            return
+        check_same(logdir, saved, record)
+        yield OpenRun(logdir, saved, resumed=True, done=read_done(logdir))
+
+
+class CurveLog:
+    """The one writer of ``curve.csv``: one row per evaluation. Opening it to resume at
+    ``resume_step`` drops the rows of evaluations past it (made after the checkpoint a killed
+    run resumes from), and its ``seconds`` go on from the last row kept."""
+
+    def __init__(self, logdir: Path, resume_step: int = 0) -> None:
+        self.path = logdir / CURVE_FILE
+        rows = [r for r in read_curve(logdir) if int(r["step"]) <= resume_step]
+        self.offset = float(rows[-1]["seconds"]) if rows else 0.0
+        self.last_step = int(rows[-1]["step"]) if rows else -1
+        with replacing(self.path) as tmp, tmp.open("w", newline="") as file:
+            writer = csv.DictWriter(file, CURVE_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        self.start = time.monotonic()
+
+    def write(self, step: int, scores: Mapping[str, float]) -> dict[str, Any]:
+        """Append the evaluation at env step ``step`` (``success_rate``, ``return`` and, where
+        the env has one, ``eval_return``); returns the row."""
+        row = {"step": step, "success_rate": scores["success_rate"], "return": scores["return"],
+               "eval_return": scores.get("eval_return", 0.0),
+               "seconds": round(self.offset + time.monotonic() - self.start, 3)}  # fmt: skip
+        with self.path.open("a", newline="") as file:
+            csv.DictWriter(file, CURVE_COLUMNS).writerow(row)
+        self.last_step = step
+        return row
+
+
+def read_curve(logdir: str | Path) -> list[dict[str, str]]:
+    """The rows of a run's ``curve.csv`` (none where it has none)."""
+    path = Path(logdir) / CURVE_FILE
+    if not path.is_file():
+        return []
+    with path.open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def evaluation_at(logdir: str | Path, step: int) -> dict[str, float] | None:
+    """The scores of the evaluation ``curve.csv`` holds at env step ``step``, if any."""
+    rows = [r for r in read_curve(logdir) if int(r["step"]) == step]
+    return {k: float(rows[-1][k]) for k in CURVE_COLUMNS[1:4]} if rows else None
+
+
+__all__ = [
+    "CONFIG_FILE",
+    "CURVE_COLUMNS",
+    "CURVE_FILE",
+    "DONE_FILE",
+    "EVAL_EVERY",
+    "SCHEMA",
+    "CurveLog",
+    "OpenRun",
+    "RunResult",
+    "check_pretrained",
+    "check_same",
+    "evaluation_at",
+    "open_run",
+    "package_version",
+    "preset_name",
+    "read_curve",
+    "read_done",
+    "read_record",
+    "run_record",
+]

@@ -1,0 +1,109 @@
+"""An SB3 agent's run (feature-SAC's and PPO's), kept to the run contract
+(:mod:`lamp_agents.common.runs`): a greedy evaluation every ``eval_every`` env steps and at the
+end, each a ``curve.csv`` row followed by the checkpoint ``model.zip``; a killed run resumes
+from its last checkpoint.
+
+A resumed agent gets its weights, optimizer states and step count back (read without running
+code from the file, :mod:`lamp_agents.sb3.safe_load`); an off-policy agent's replay buffer
+starts empty and is refilled for ``learning_starts`` steps before its updates go on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+from tqdm import tqdm
+
+from lamp_agents.common.files import replacing
+from lamp_agents.common.runs import CurveLog, OpenRun, RunResult, evaluation_at
+from lamp_agents.sb3.evaluation import StepReporter, evaluate, progress_bar
+from lamp_agents.sb3.safe_load import load_into, read_model
+
+MODEL_FILE = "model.zip"
+
+
+class _Evaluations(BaseCallback):
+    """Every ``every`` env steps: a greedy evaluation, its ``curve.csv`` row, the checkpoint."""
+
+    def __init__(self, save: Callable[[], None], every: int, action_repeat: int) -> None:
+        super().__init__()
+        self.save, self.every, self.action_repeat = save, every, action_repeat
+
+    def _on_step(self) -> bool:
+        per_step = self.training_env.num_envs * self.action_repeat
+        if self.num_timesteps * self.action_repeat % self.every < per_step:
+            self.save()
+        return True
+
+
+def _resume(agent: BaseAlgorithm, path: str) -> None:
+    """The checkpoint's weights, optimizer states and step count into ``agent``."""
+    saved = read_model(path)
+    load_into(agent, saved)
+    agent.num_timesteps = int(saved.plain("num_timesteps"))
+    if isinstance(agent, OffPolicyAlgorithm):  # an empty buffer, refilled before updates
+        agent.learning_starts += agent.num_timesteps
+
+
+def learn(
+    agent: BaseAlgorithm,
+    run: OpenRun,
+    eval_venv: VecEnv,
+    episodes: int,
+    steps: int,
+    eval_every: int,
+    action_repeat: int = 1,
+    progress: bool = True,
+    report: Callable[[int], object] | None = None,
+) -> RunResult:
+    """Train ``agent`` to ``steps`` env steps in ``run``'s logdir (``action_repeat`` env steps
+    per agent step), resuming from its checkpoint where an earlier attempt left one."""
+    path = run.logdir / MODEL_FILE
+    if run.resumed and path.is_file():
+        _resume(agent, str(path))
+    done = agent.num_timesteps * action_repeat
+    curve = CurveLog(run.logdir, resume_step=done)
+    last: dict[str, float] | None = None
+
+    def save() -> None:
+        nonlocal last
+        env_steps = agent.num_timesteps * action_repeat
+        if env_steps == curve.last_step:
+            return
+        last = evaluate(agent, eval_venv, episodes)
+        row = curve.write(env_steps, last)
+        if progress:
+            tqdm.write(f"step {env_steps:>7}  success {row['success_rate']:.2f}  "
+                       f"return {row['return']:8.2f}  {row['seconds']:6.0f} s")  # fmt: skip
+        with replacing(path) as tmp:
+            agent.save(tmp)
+
+    callbacks: list[BaseCallback] = [_Evaluations(save, eval_every, action_repeat)]
+    if report is not None:
+        callbacks.append(StepReporter(report, action_repeat))
+    close = None
+    if progress:
+        bar, close = progress_bar(steps, action_repeat)
+        bar.report(done)
+        callbacks.append(bar)
+    remaining = -(-steps // action_repeat) - agent.num_timesteps
+    try:
+        if remaining > 0:
+            agent.learn(remaining, callback=CallbackList(callbacks),
+                        reset_num_timesteps=not agent.num_timesteps)  # fmt: skip
+        save()  # the last evaluation, unless the last step made it
+    finally:
+        eval_venv.close()  # its pybullet clients: a worker runs many units
+        if close is not None:
+            close()
+    final = agent.num_timesteps * action_repeat
+    if last is None:  # the attempt resumed at its last evaluation: that row is the result
+        last = evaluation_at(run.logdir, final)
+    return run.finish(final, last, agent)
+
+
+__all__ = ["MODEL_FILE", "learn"]

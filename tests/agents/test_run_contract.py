@@ -1,0 +1,115 @@
+"""The run contract (lamp_agents.common.runs), the same for every agent through the CLI: the
+same files, a killed run resumed where it stopped, a finished one left alone, a logdir with
+other settings refused by name; and pretraining, then finetuning from its logdir."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from lamp_agents.cli import main
+from lamp_agents.common.registry import AGENTS
+from lamp_agents.common.runs import CONFIG_FILE, DONE_FILE, SCHEMA, CurveLog, read_curve
+
+TASK = "LampReachTarget-v0"
+TINY = ["--preset", "tiny", "--max-episode-steps", "10", "--eval-every", "20", "--no-progress"]
+CHECKPOINTS = {"feature-sac": "model.zip", "mwm": "checkpoint.pt", "ppo": "model.zip"}
+RECORD_KEYS = {"schema", "agent", "kind", "env_id", "preset", "config", "steps", "eval_every",
+               "seed", "device", "version", "reward_model", "reward_checkpoint"}  # fmt: skip
+
+
+class Killed(BaseException):
+    """What the first attempt dies of (a BaseException: nothing catches it on the way)."""
+
+
+def refused(argv: list[str], capsys: pytest.CaptureFixture) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    return capsys.readouterr().err
+
+
+def test_every_agent_is_registered_for_every_command() -> None:
+    assert set(AGENTS) == set(CHECKPOINTS)
+    for entry in AGENTS.values():
+        api = entry.api()
+        assert entry.name == api.AGENT and api.DEFAULT_PRESET in api.PRESETS
+        assert api.get_config() == api.PRESETS[api.DEFAULT_PRESET]
+        for name in ("train_from_scratch", "pretrain", "finetune", "with_novelty"):
+            assert callable(getattr(api, name)), (entry.name, name)
+
+
+@pytest.mark.parametrize("agent", sorted(CHECKPOINTS))
+def test_a_killed_run_resumes_a_finished_one_is_left_and_others_are_refused(
+    agent, tmp_path, monkeypatch, capsys
+) -> None:
+    logdir = tmp_path / "run"
+    argv = ["train", "--agent", agent, "--env", TASK, "--steps", "60", "--logdir", str(logdir),
+            *TINY]  # fmt: skip
+    write, evaluations = CurveLog.write, []
+
+    def dying(self, step, scores):  # the second evaluation kills the run, after the first's
+        evaluations.append(step)  # checkpoint
+        if len(evaluations) == 2:
+            raise Killed
+        return write(self, step, scores)
+
+    monkeypatch.setattr(CurveLog, "write", dying)
+    with pytest.raises(Killed):
+        main(argv)
+    monkeypatch.undo()
+    first = read_curve(logdir)
+    assert [int(row["step"]) for row in first] == evaluations[:1] == [20]
+    assert not (logdir / DONE_FILE).exists() and (logdir / CHECKPOINTS[agent]).is_file()
+    capsys.readouterr()
+
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert f"resuming {logdir} (its last evaluation at env step 20)" in out
+    rows = read_curve(logdir)
+    assert rows[0] == first[0]  # kept as it was: the run went on, it did not start again
+    steps = [int(row["step"]) for row in rows]
+    assert steps == sorted(set(steps)) and steps[1] == 40 and steps[-1] >= 60
+    assert {CONFIG_FILE, "curve.csv", DONE_FILE, CHECKPOINTS[agent]} <= {
+        p.name for p in logdir.iterdir()
+    }
+    record = json.loads((logdir / CONFIG_FILE).read_text())
+    assert set(record) >= RECORD_KEYS and record["schema"] == SCHEMA
+    assert (record["agent"], record["kind"], record["preset"]) == (agent, "scratch", "tiny")
+    assert (record["steps"], record["eval_every"], record["seed"]) == (60, 20, 0)
+    assert record["config"]["max_episode_steps"] == 10
+    done = json.loads((logdir / DONE_FILE).read_text())
+    assert done["env_steps"] == steps[-1]
+
+    files = {p: p.stat().st_mtime_ns for p in logdir.rglob("*") if p.is_file()}
+    assert main(argv) == 0
+    assert "had finished before: nothing to do" in capsys.readouterr().out
+    assert {p: p.stat().st_mtime_ns for p in logdir.rglob("*") if p.is_file()} == files
+
+    other = [*argv[:5], "--steps", "80", "--logdir", str(logdir), *TINY[:3], "12", *TINY[4:],
+             "--seed", "1"]  # fmt: skip
+    err = refused(other, capsys)
+    assert f"{logdir} holds a run with other settings (" in err
+    for named in ("config.max_episode_steps: saved 10, given 12", "seed: saved 0, given 1",
+                  "steps: saved 60, given 80"):  # fmt: skip
+        assert named in err
+    assert {p: p.stat().st_mtime_ns for p in logdir.rglob("*") if p.is_file()} == files
+
+
+@pytest.mark.parametrize("agent", sorted(CHECKPOINTS))
+def test_finetune_takes_the_pretrainings_logdir(agent, tmp_path, capsys) -> None:
+    pre, fin = tmp_path / "pre", tmp_path / "fin"
+    steps = ["--steps", "20", *TINY]
+    assert main(["pretrain", "--agent", agent, "--logdir", str(pre), *steps]) == 0
+    assert json.loads((pre / CONFIG_FILE).read_text())["kind"] == "pretrain"
+    finetune = ["finetune", "--agent", agent, "--env", TASK, "--logdir", str(fin)]
+    err = refused([*finetune, "--checkpoint", str(pre / CHECKPOINTS[agent]), *TINY[2:]], capsys)
+    assert "--checkpoint takes a pretraining's logdir" in err and f"give {pre}" in err
+    err = refused([*finetune, "--checkpoint", str(pre), "--steps", "20", *TINY], capsys)
+    assert "finetuning takes the pretraining's config: use --set, not --preset" in err
+    assert main([*finetune, "--checkpoint", str(pre), "--steps", "20", *TINY[2:]]) == 0
+    record = json.loads((fin / CONFIG_FILE).read_text())
+    assert (record["kind"], record["pretrained"]) == ("finetune", str(pre))
+    assert record["preset"] == "tiny"
+    assert read_curve(fin) and (fin / DONE_FILE).is_file()
