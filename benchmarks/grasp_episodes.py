@@ -8,8 +8,9 @@ how often the gripper command flips; with a figure of the first episodes over ti
 ``--forced-lift K`` also replays each layout with the agent's own grasp tested: once the agent
 has held the item for 3 steps, K steps of "straight up, gripper closed" replace its actions
 (then it acts again), and the table says how far the item came up and whether it stayed held.
-With the held state it prints where the tip sits above the task's grasp point and the two
-fingers' openings, which tell a rim pinch from a grasp around the body.
+With the held state it prints where the tip sits above the task's grasp point, the two
+fingers' openings and how each finger touches the item (its side or its top), which tell a
+grasp around the body from fingertips resting on it.
 
 The item's height and grasp state are read from the simulator to describe the episodes; the
 agent sees only its usual observations. Layouts are the evaluation's (the first ``--episodes``
@@ -27,9 +28,21 @@ import torch
 from lamp_agents.feature_sac import train
 from lamp_agents.sb3.evaluation import EVAL_SEED_BASE
 from lamp_agents.sb3.safe_load import load_into
+from lamp_envs.robot import FINGER_JOINTS
 
 UP_CLOSED = np.array([[0.0, 0.0, 1.0, -1.0]], dtype=np.float32)
 HELD_BEFORE_LIFT = 3
+
+
+def finger_contacts(task, item: int) -> str:
+    """Per finger, how it touches the item: "side" (a contact normal within 60 degrees of the
+    horizontal, pressing the body's side), "top" (only steeper ones) or "-" (no contact)."""
+    words = []
+    for finger in FINGER_JOINTS:
+        normals = task.sim.contact_normals(task.robot.body, item, link_a=finger)
+        steep = [abs(n[2]) for n in normals]
+        words.append("-" if not steep else "side" if min(steep) < 0.5 else "top")
+    return "/".join(words)
 
 
 def episode(agent, venv, seed: int, forced_lift: int = 0) -> dict[str, np.ndarray]:
@@ -44,8 +57,9 @@ def episode(agent, venv, seed: int, forced_lift: int = 0) -> dict[str, np.ndarra
     venv.seed(seed)
     obs = venv.reset()
     rest = task.sim.position(item)[2]
-    trace: dict[str, list] = {"grasped": [], "lift": [], "tip_z": [], "open": [], "reward": [],
-                              "hold_tip_above": [], "hold_fingers": []}  # fmt: skip
+    names = ("grasped", "lift", "tip_z", "open", "reward", "hold_tip_above", "hold_fingers",
+             "hold_contacts")  # fmt: skip
+    trace: dict[str, list] = {name: [] for name in names}
     done, held, lift_left = False, 0, None
     while not done:
         action, _ = agent.predict(obs, deterministic=True)
@@ -53,6 +67,7 @@ def episode(agent, venv, seed: int, forced_lift: int = 0) -> dict[str, np.ndarra
             grip = task.grip_point() if hasattr(task, "grip_point") else task.sim.position(item)
             trace["hold_tip_above"].append(float(task.tip()[2] - grip[2]))
             trace["hold_fingers"].extend(float(f) for f in task.robot.finger_positions())
+            trace["hold_contacts"].append(finger_contacts(task, item))
             lift_left = forced_lift
         if lift_left:
             action, lift_left = UP_CLOSED, lift_left - 1
@@ -92,16 +107,17 @@ def main() -> None:
     print(f"{args.logdir} ({saved['env_id']}), {args.episodes} greedy episodes on held-out layouts")
     print(f"agent steps of {config.action_repeat} env step(s) each")
     print("layout  success  steps held  first grasp  max lift (cm)  max tip z (m)  gripper flips"
-          "  return  tip above grasp pt (cm)  fingers (cm)")  # fmt: skip
+          "  return  tip above grasp pt (cm)  fingers (cm)  contacts")  # fmt: skip
     for i, t in enumerate(traces):
         held = np.flatnonzero(t["grasped"])
         first = str(held[0]) if len(held) else "-"
         flips = int(np.abs(np.diff(t["open"])).sum())
         above = f"{100 * t['hold_tip_above'][0]:.1f}" if len(t["hold_tip_above"]) else "-"
         fingers = " ".join(f"{100 * f:.1f}" for f in t["hold_fingers"]) or "-"
+        contacts = t["hold_contacts"][0] if len(t["hold_contacts"]) else "-"
         print(f"{i:6d}  {t['success'][0]:7.0f}  {len(held):10d}  {first:>11s}  "
               f"{100 * t['lift'].max():13.1f}  {t['tip_z'].max():13.3f}  {flips:13d}  "
-              f"{t['return'][0]:6.1f}  {above:>23s}  {fingers:>12s}")  # fmt: skip
+              f"{t['return'][0]:6.1f}  {above:>23s}  {fingers:>12s}  {contacts:>8s}")  # fmt: skip
     if forced:
         print(f"\nthe same layouts, {args.forced_lift} steps straight up with the gripper closed "
               f"once held for {HELD_BEFORE_LIFT} steps (then the agent acts again)")
