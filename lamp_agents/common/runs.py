@@ -6,9 +6,9 @@ A run's logdir holds::
     config.json   the run's settings, one schema for every agent (:func:`run_record`)
     curve.csv     one row per greedy evaluation (:data:`CURVE_COLUMNS`, :class:`CurveLog`)
     done.json     written when the run has ended: its env steps and last evaluation
-    the agent's checkpoint, written at every evaluation (and by MWM more often): feature-SAC and
-    PPO ``model.zip``; MWM ``checkpoint.pt`` and ``replay/`` (and its training log
-    ``metrics.csv``)
+    the agent's checkpoint, written at every evaluation (and by MWM more often): feature-SAC
+    ``model.zip`` and ``replay.npz``; PPO ``model.zip``; MWM ``checkpoint.pt`` and ``replay/``
+    (and its training log ``metrics.csv``)
 
 Re-running the command that made a logdir does nothing where ``done.json`` is there, and
 otherwise resumes from the checkpoint (a killed run); the same logdir with other settings is

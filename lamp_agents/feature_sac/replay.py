@@ -10,6 +10,10 @@ every batch drawn from the agent's own successful episodes.
   online episodes): once an episode ends with ``info["is_success"]`` true, all its transitions
   are marked, and that fraction of each batch is drawn from marked transitions (uniformly from
   the whole buffer while none are marked). No demonstration enters: these are the agent's own.
+
+A run saves the buffer at every evaluation and a resumed run gets it back
+(:mod:`lamp_agents.sb3.replay_file`): the marks with it (``extra_arrays``), and each env's
+episode starting afresh at the write position (:meth:`FeatureReplayBuffer.restored`).
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 class FeatureReplayBuffer(DictReplayBuffer):
     """A ``DictReplayBuffer`` with ``n_steps``-step returns and ``success_fraction``."""
+
+    extra_arrays = ("successful",)  # per-transition state a saved replay keeps beside SB3's
 
     def __init__(
         self,
@@ -69,6 +75,11 @@ class FeatureReplayBuffer(DictReplayBuffer):
                 rows = (self.episode_start[env] + np.arange(length)) % self.buffer_size
                 self.successful[rows, env] = True
             self.episode_start[env] = self.pos
+
+    def restored(self) -> None:
+        """After a saved replay is loaded: the envs start new episodes at the write position
+        (their episodes in progress ended with the run that saved it)."""
+        self.episode_start[:] = self.pos
 
     def sample(  # type: ignore[override]
         self, batch_size: int, env: VecNormalize | None = None

@@ -8,7 +8,8 @@ the same update with less work, and
 (:class:`~lamp_agents.feature_sac.features.FrozenFeatureVecEnv`), the 10-D proprio and an
 instruction's text embedding. A logdir is the run contract's (:mod:`lamp_agents.common.runs`),
 with ``model.zip`` (the SB3 agent's file, read back with
-:func:`lamp_agents.sb3.safe_load.load_into`, which runs no code from it) as the checkpoint
+:func:`lamp_agents.sb3.safe_load.load_into`, which runs no code from it) and ``replay.npz`` (the
+replay buffer's arrays, :mod:`lamp_agents.sb3.replay_file`) as the checkpoint
 (:mod:`lamp_agents.sb3.runs`).
 """
 
@@ -324,7 +325,7 @@ def finetune(
     Actor and temperature train fully; the critics are linear-probed (bodies frozen, output
     layers trained), as in the paper, or what ``finetune_critic`` names
     (:func:`start_finetuning`), after ``critic_warmup`` critic-only updates. The replay buffer
-    starts empty. ``overrides`` replace config fields (the networks' sizes stay the
+    starts empty (a resumed finetuning's: as its checkpoint saved it). ``overrides`` replace config fields (the networks' sizes stay the
     checkpoint's). The instruction is embedded by the pretraining's language model.
     """
     _check_task(env_id)

@@ -4,13 +4,17 @@ end, each a ``curve.csv`` row followed by the checkpoint ``model.zip``; a killed
 from its last checkpoint.
 
 A resumed agent gets its weights, optimizer states and step count back (read without running
-code from the file, :mod:`lamp_agents.sb3.safe_load`); an off-policy agent's replay buffer
-starts empty and is refilled for ``learning_starts`` steps before its updates go on.
+code from the file, :mod:`lamp_agents.sb3.safe_load`). An off-policy agent also saves its
+replay buffer at every evaluation, ``replay.npz`` beside ``model.zip``
+(:mod:`lamp_agents.sb3.replay_file`), and gets it back, so its updates go on at once; where the
+replay is missing or of another step than the model (a kill between the two writes), its buffer
+starts empty and is refilled for ``learning_starts`` steps of random actions first.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -21,6 +25,7 @@ from tqdm import tqdm
 from lamp_agents.common.files import replacing
 from lamp_agents.common.runs import CurveLog, OpenRun, RunResult, evaluation_at
 from lamp_agents.sb3.evaluation import StepReporter, evaluate, progress_bar
+from lamp_agents.sb3.replay_file import REPLAY_FILE, can_save, load_replay, save_replay, saved_step
 from lamp_agents.sb3.safe_load import load_into, read_model
 
 MODEL_FILE = "model.zip"
@@ -40,12 +45,23 @@ class _Evaluations(BaseCallback):
         return True
 
 
-def _resume(agent: BaseAlgorithm, path: str) -> None:
-    """The checkpoint's weights, optimizer states and step count into ``agent``."""
-    saved = read_model(path)
+def _keeps_replay(agent: BaseAlgorithm) -> bool:
+    return isinstance(agent, OffPolicyAlgorithm) and can_save(agent.replay_buffer)
+
+
+def _resume(agent: BaseAlgorithm, logdir: Path) -> None:
+    """The checkpoint's weights, optimizer states and step count into ``agent``, and an
+    off-policy agent's replay of the same step (else an empty buffer, refilled before the
+    updates go on)."""
+    saved = read_model(logdir / MODEL_FILE)
     load_into(agent, saved)
     agent.num_timesteps = int(saved.plain("num_timesteps"))
-    if isinstance(agent, OffPolicyAlgorithm):  # an empty buffer, refilled before updates
+    if not isinstance(agent, OffPolicyAlgorithm):
+        return
+    replay = logdir / REPLAY_FILE
+    if _keeps_replay(agent) and saved_step(replay) == agent.num_timesteps:
+        load_replay(agent.replay_buffer, replay)
+    else:
         agent.learning_starts += agent.num_timesteps
 
 
@@ -64,7 +80,7 @@ def learn(
     per agent step), resuming from its checkpoint where an earlier attempt left one."""
     path = run.logdir / MODEL_FILE
     if run.resumed and path.is_file():
-        _resume(agent, str(path))
+        _resume(agent, run.logdir)
     done = agent.num_timesteps * action_repeat
     curve = CurveLog(run.logdir, resume_step=done)
     last: dict[str, float] | None = None
@@ -81,6 +97,8 @@ def learn(
                        f"return {row['return']:8.2f}  {row['seconds']:6.0f} s")  # fmt: skip
         with replacing(path) as tmp:
             agent.save(tmp)
+        if _keeps_replay(agent):
+            save_replay(agent.replay_buffer, run.logdir / REPLAY_FILE, agent.num_timesteps)
 
     callbacks: list[BaseCallback] = [_Evaluations(save, eval_every, action_repeat)]
     if report is not None:
@@ -106,4 +124,4 @@ def learn(
     return run.finish(final, last, agent)
 
 
-__all__ = ["MODEL_FILE", "learn"]
+__all__ = ["MODEL_FILE", "REPLAY_FILE", "learn"]

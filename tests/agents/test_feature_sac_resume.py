@@ -1,0 +1,164 @@
+"""Feature-SAC's replay survives a kill: saved beside model.zip at each evaluation as NumPy
+arrays (no pickle), read back whole (n-step and success state included), so a resumed run
+updates at once instead of refilling its buffer with random actions."""
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+import lamp_agents.sb3.runs as sb3_runs
+from lamp_agents.common.runs import CurveLog, read_curve
+from lamp_agents.feature_sac import train
+from lamp_agents.feature_sac.config import get_config
+from lamp_agents.feature_sac.replay import FeatureReplayBuffer
+from lamp_agents.sb3.replay_file import REPLAY_FILE, load_replay, save_replay, saved_step
+from tests.agents.test_feature_sac_levers import ACTIONS, SPACE, batch, filled_buffer
+
+TASK = "LampReachTarget-v0"
+
+
+class Killed(BaseException):
+    """What the first attempt dies of (a BaseException: nothing catches it on the way)."""
+
+
+def add(buffer, t, reward):
+    """One transition of an episode that goes on: observation ``t``, next ``t + 1``."""
+    buffer.add(
+        {"features": np.array([[t]], np.float32)}, {"features": np.array([[t + 1]], np.float32)},
+        np.zeros((1, 1), np.float32), np.array([reward], np.float32), np.array([False]), [{}],
+    )  # fmt: skip
+
+
+def arrays(buffer):
+    """Copies of every per-transition array and the buffer's position."""
+    copied = {f"obs.{k}": v.copy() for k, v in buffer.observations.items()}
+    copied |= {f"next.{k}": v.copy() for k, v in buffer.next_observations.items()}
+    names = ("actions", "rewards", "dones", "timeouts", "successful", "episode_start")
+    copied |= {name: getattr(buffer, name).copy() for name in names}
+    return copied | {"pos": buffer.pos, "full": buffer.full}
+
+
+def assert_same_but_the_cut(saved, loaded):
+    """The loaded buffer is the saved one, but for the episodes in progress ending (truncated)
+    at the newest transition and starting afresh at the write position."""
+    newest = (saved["pos"] - 1) % len(saved["dones"])
+    for name in ("dones", "timeouts"):
+        expected = saved[name].copy()
+        expected[newest] = 1.0
+        np.testing.assert_array_equal(loaded[name], expected, err_msg=name)
+    assert (loaded["episode_start"] == saved["pos"]).all()
+    for name, value in saved.items():
+        if name not in ("dones", "timeouts", "episode_start"):
+            np.testing.assert_array_equal(loaded[name], value, err_msg=name)
+
+
+@pytest.mark.parametrize("size", [32, 8])  # the ring not yet full, and wrapped round
+def test_a_saved_replay_loads_back_with_its_success_marks_and_n_step_state(tmp_path, size):
+    steps = [(1.0, False)] * 3
+    kwargs = {"n_steps": 3, "gamma": 0.5, "success_fraction": 0.5}
+    episodes = [(steps, False), (steps, True), ([(1.0, False)] * 2 + [(1.0, True)], True)]
+    original = filled_buffer(episodes, size=size, **kwargs)
+    for t in (20, 21):  # an episode in progress when the run is killed
+        add(original, t, reward=1.0)
+    assert original.successful.any()
+    path = tmp_path / REPLAY_FILE
+    save_replay(original, path, num_timesteps=10)
+    assert saved_step(path) == 10
+    with np.load(path, allow_pickle=False) as saved:  # only the filled rows are written
+        assert len(saved["actions"]) == (size if original.full else original.pos)
+    loaded = FeatureReplayBuffer(size, SPACE, ACTIONS, "cpu", **kwargs)
+    load_replay(loaded, path)
+    assert_same_but_the_cut(arrays(original), arrays(loaded))
+    np.random.seed(3)  # noqa: NPY002 (the generator SB3's buffers draw from)
+    want = original.sample(16).observations["features"]
+    np.random.seed(3)  # noqa: NPY002
+    assert (loaded.sample(16).observations["features"] == want).all()  # the success share too
+    # The resumed run's first transition is of a new episode: no n-step sum reads into it.
+    second_last = (loaded.pos - 2) % size
+    add(loaded, 50, reward=100.0)
+    samples = batch(loaded, [second_last])
+    assert samples.rewards.item() == 1.0 + 0.5 * 1.0 and samples.discounts.item() == 0.25
+    assert samples.dones.item() == 0.0  # bootstrapped from its own next observation
+    assert samples.next_observations["features"].item() == 22.0
+
+
+def test_a_replay_that_does_not_fit_the_buffer_is_refused(tmp_path):
+    path = tmp_path / REPLAY_FILE
+    save_replay(filled_buffer([([(1.0, True)] * 20, False)], size=16), path, num_timesteps=20)
+    with pytest.raises(ValueError, match="does not fit this replay buffer"):
+        load_replay(FeatureReplayBuffer(8, SPACE, ACTIONS, "cpu"), path)  # 16 rows into 8
+    wider = spaces.Dict({"features": spaces.Box(-np.inf, np.inf, (2,), np.float32)})
+    with pytest.raises(ValueError, match=r"observations.features is \(16, 1, 1\)"):
+        load_replay(FeatureReplayBuffer(16, wider, ACTIONS, "cpu"), path)
+    with np.load(path) as saved:
+        pickled = {**saved, "actions": np.array([print] * 16, object)}
+    np.savez(path, **pickled)
+    with pytest.raises(ValueError, match="Object arrays cannot be loaded"):  # never unpickled
+        load_replay(FeatureReplayBuffer(16, SPACE, ACTIONS, "cpu"), path)
+    path.write_bytes(b"not a zip")
+    assert saved_step(path) is None
+    with pytest.raises(ValueError, match="not a readable replay file"):
+        load_replay(FeatureReplayBuffer(16, SPACE, ACTIONS, "cpu"), path)
+
+
+def test_a_killed_run_resumes_with_its_replay_and_no_random_refill(tmp_path, monkeypatch):
+    config = get_config("tiny", max_episode_steps=10, learning_starts=10)
+    logdir, steps, every = tmp_path / "run", 60, 20
+    saves, loads = [], []
+    save, load, write = sb3_runs.save_replay, sb3_runs.load_replay, CurveLog.write
+
+    def saving(buffer, path, num_timesteps):
+        saves.append((num_timesteps, arrays(buffer)))
+        save(buffer, path, num_timesteps)
+
+    def loading(buffer, path):
+        load(buffer, path)
+        loads.append(arrays(buffer))
+
+    def dying(self, step, scores):  # the second evaluation kills the run, after the first's
+        if step == 2 * every:  # checkpoint and replay
+            raise Killed
+        return write(self, step, scores)
+
+    monkeypatch.setattr(sb3_runs, "save_replay", saving)
+    monkeypatch.setattr(sb3_runs, "load_replay", loading)
+    monkeypatch.setattr(CurveLog, "write", dying)
+    with pytest.raises(Killed):
+        train.train_from_scratch(TASK, logdir, steps, config, eval_every=every, progress=False)
+    assert [step for step, _ in saves] == [every] and saved_step(logdir / REPLAY_FILE) == every
+    monkeypatch.setattr(CurveLog, "write", write)
+
+    result = train.train_from_scratch(TASK, logdir, steps, config, eval_every=every,
+                                      progress=False)  # fmt: skip
+    assert len(loads) == 1
+    (_, killed), (resumed,) = saves[0], loads
+    assert killed["pos"] == every - 1  # the step that saved it is stored after its callback
+    assert_same_but_the_cut(killed, resumed)
+    agent = result.agent
+    assert agent.learning_starts == config.learning_starts  # no refill of random actions
+    assert agent._n_updates == steps - every  # one update per resumed step, from the first
+    assert [int(row["step"]) for row in read_curve(logdir)] == [20, 40, 60]
+    assert saved_step(logdir / REPLAY_FILE) == steps
+
+
+def test_a_replay_of_another_step_than_the_model_is_refilled(tmp_path, monkeypatch):
+    """A kill between model.zip and replay.npz leaves them of two steps: the buffer starts
+    empty and is refilled, as for a run saved without its replay."""
+    config = get_config("tiny", max_episode_steps=10, learning_starts=10)
+    logdir, write = tmp_path / "run", CurveLog.write
+
+    def dying(self, step, scores):
+        if step == 40:
+            raise Killed
+        return write(self, step, scores)
+
+    monkeypatch.setattr(CurveLog, "write", dying)
+    with pytest.raises(Killed):
+        train.train_from_scratch(TASK, logdir, 60, config, eval_every=20, progress=False)
+    monkeypatch.undo()
+    buffer = FeatureReplayBuffer(16, SPACE, ACTIONS, "cpu")
+    save_replay(buffer, logdir / REPLAY_FILE, num_timesteps=7)
+    agent = train.train_from_scratch(TASK, logdir, 60, config, eval_every=20,
+                                     progress=False).agent  # fmt: skip
+    assert agent.learning_starts == config.learning_starts + 20
+    assert agent.replay_buffer.pos == 60 - 20
