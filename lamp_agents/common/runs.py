@@ -12,8 +12,8 @@ A run's logdir holds::
 
 Re-running the command that made a logdir does nothing where ``done.json`` is there, and
 otherwise resumes from the checkpoint (a killed run); the same logdir with other settings is
-refused with a ``ValueError`` naming each setting that differs (:func:`open_run`). Only the
-device and the package version may change between attempts.
+refused with an :class:`OtherRun` (a ``ValueError``) naming each setting that differs
+(:func:`open_run`). Only the device and the package version may change between attempts.
 """
 
 from __future__ import annotations
@@ -94,10 +94,16 @@ def _flat(record: Mapping[str, Any]) -> dict[str, Any]:
     return flat | {f"config.{k}": v for k, v in record.get("config", {}).items()}
 
 
+class OtherRun(ValueError):
+    """The logdir holds another run than the one asked for (other settings, an older lamp's run,
+    or files of no run), which this one cannot resume."""
+
+
 def check_same(logdir: Path, saved: Mapping[str, Any], given: Mapping[str, Any]) -> None:
-    """A ValueError naming every setting in which ``given`` differs from the saved run's."""
+    """An :class:`OtherRun` naming every setting in which ``given`` differs from the saved
+    run's."""
     if saved.get("schema") != SCHEMA:
-        raise ValueError(
+        raise OtherRun(
             f"{logdir} holds a run of an older lamp (its config.json is not {SCHEMA}), which "
             "cannot be resumed: give this run another --logdir"
         )
@@ -105,7 +111,7 @@ def check_same(logdir: Path, saved: Mapping[str, Any], given: Mapping[str, Any])
     differ = [f"{k}: saved {theirs.get(k)!r}, given {ours.get(k)!r}"
               for k in sorted(set(ours) | set(theirs)) if ours.get(k) != theirs.get(k)]  # fmt: skip
     if differ:
-        raise ValueError(
+        raise OtherRun(
             f"{logdir} holds a run with other settings ({'; '.join(differ)}): re-run it with "
             "its own settings, or give another --logdir"
         )
@@ -175,13 +181,14 @@ def check_pretrained(pretrained: str | Path, agent: str) -> dict[str, Any]:
 def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
     """Hold ``logdir`` (one process at a time), then: a new run's record is written; an earlier
     attempt with the same settings is resumed (``resumed``) or, ended, reported (``done``);
-    one with other settings is refused by name (:func:`check_same`)."""
+    one with other settings is refused by name (:func:`check_same`), as are files of no run,
+    with an :class:`OtherRun`."""
     with hold_logdir(logdir) as logdir:
         saved = read_record(logdir)
         if saved is None:
             if any(path.name != LOCK_FILE for path in logdir.iterdir()):
-                raise ValueError(f"{logdir} holds files but no {CONFIG_FILE} (not a lamp run, "
-                                 "or an older lamp's): give this run another --logdir")  # fmt: skip
+                raise OtherRun(f"{logdir} holds files but no {CONFIG_FILE} (not a lamp run, "
+                               "or an older lamp's): give this run another --logdir")  # fmt: skip
             with replacing(logdir / CONFIG_FILE) as tmp:
                 tmp.write_text(json.dumps(record, indent=2))
             yield OpenRun(logdir, record, resumed=False, done=None)
@@ -242,6 +249,7 @@ __all__ = [
     "SCHEMA",
     "CurveLog",
     "OpenRun",
+    "OtherRun",
     "RunResult",
     "check_pretrained",
     "check_same",

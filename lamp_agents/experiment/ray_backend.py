@@ -10,8 +10,9 @@ Each task writes into the experiment's logdir, as the local workers do (on a clu
 must be on storage every node mounts at the same path); a run's rows land through
 :func:`~lamp_agents.experiment.storage.record_run`, which records a run once however many of its
 attempts finish. A task whose worker process or node dies is retried up to ``max_retries``
-times (Ray's own retry of system failures); a run that still fails, or raises, is reported with
-its reason after every other run has finished.
+times (Ray's own retry of system failures), resuming its unit from the last checkpoint in its
+folder; a run that still fails, or raises, is reported with its reason after every other run
+has finished.
 """
 
 from __future__ import annotations

@@ -6,9 +6,12 @@
     runs_done.csv     (arm, task, seed, steps, seconds): the finished runs
     pretrain/NAME/, runs/NAME/   each pretraining's and run's own agent logdir
 
-A run's rows and its done mark are written after it ends; a restart drops rows without a done
-mark (a kill between the two writes) and starts unfinished runs over, so every run ends with
-exactly one curve. One driver at a time holds ``.driver.lock``; a new driver waits on
+A run's rows and its done mark are written after it ends, from its own ``curve.csv``; a
+restart drops rows without a done mark (a kill between the two writes), and each unfinished
+unit resumes in its folder from its last checkpoint (the run contract,
+:mod:`lamp_agents.common.runs`, which also drops the curve rows evaluated past that checkpoint):
+a run's rows are written once, when it ends, so every run ends with exactly one curve, however
+often it was killed. One driver at a time holds ``.driver.lock``; a new driver waits on
 ``.workers.lock`` until a killed driver's workers are gone.
 """
 

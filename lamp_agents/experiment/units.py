@@ -4,20 +4,27 @@ local worker process or a Ray task), and the files it leaves in the experiment's
 Every backend (:mod:`lamp_agents.experiment.backends`) runs these same two functions,
 :func:`pretrain_job` and :func:`train_run`; they report their env steps to a sink (the driver's
 progress bar in-process, else a :class:`StepFile` the driver reads).
+
+A unit's folder is a run logdir of the run contract (:mod:`lamp_agents.common.runs`), so a unit
+killed with its experiment resumes from its last checkpoint when the experiment is re-run, and
+one that had ended there is not trained again. A folder the contract cannot resume (a run of an
+older lamp, or of other agent settings) is emptied and its unit started over, saying so.
 """
 
 from __future__ import annotations
 
 import shutil
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lamp_agents.common.runs import CURVE_FILE, OtherRun, read_curve
 from lamp_agents.experiment.grid import ExperimentConfig, Pretraining, Run
 from lamp_agents.experiment.runners import make_runner
-from lamp_agents.experiment.storage import read_rows, record_run
+from lamp_agents.experiment.storage import record_run
 
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended
 STEPS_FILE = ".steps"  # a job's env steps so far, for the driver's progress bar
@@ -85,10 +92,11 @@ class _Reporter:
     """Batches env-step reports for ``sink`` (a bar's ``update``, or a :class:`StepFile`)."""
 
     def __init__(self, sink: Callable[[int], object]) -> None:
-        self.sink, self.pending = sink, 0
+        self.sink, self.pending, self.total = sink, 0, 0
 
     def __call__(self, steps: int) -> None:
         self.pending += steps
+        self.total += steps
         if self.pending >= REPORT_EVERY:
             self.flush()
 
@@ -97,13 +105,25 @@ class _Reporter:
             self.sink(self.pending)
             self.pending = 0
 
+    def ended(self, steps: int) -> None:
+        """The unit has ended at its budget of ``steps``: the steps an earlier attempt made
+        (a resumed unit reports only its own) are counted now, so the bar ends at its total."""
+        self(max(steps - self.total, 0))
+        self.flush()
 
-def _fresh(folder: Path) -> Path:
-    """An empty folder (what a killed attempt left there is removed)."""
-    if folder.exists():
+
+def _attempt(folder: Path, unit: Callable[[], None]) -> None:
+    """Run ``unit`` in ``folder``, resuming what a killed attempt left there; where the run
+    contract cannot resume it (:class:`~lamp_agents.common.runs.OtherRun`), empty the folder
+    and start the unit over."""
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        unit()
+    except OtherRun as error:
+        print(f"{error}: its unit starts over", file=sys.stderr, flush=True)
         shutil.rmtree(folder)
-    folder.mkdir(parents=True)
-    return folder
+        folder.mkdir(parents=True)
+        unit()
 
 
 def pretrain_job(
@@ -111,10 +131,10 @@ def pretrain_job(
 ) -> Pretraining:
     """One pretraining, marked done in its folder once it has ended; its env steps go to
     ``sink`` (default: the folder's step file)."""
-    folder = _fresh(pretrain_folder(logdir, job))
+    folder = pretrain_folder(logdir, job)
     report = _Reporter(sink or StepFile(folder / STEPS_FILE))
-    spec.runner().pretrain(job, folder, report)
-    report.flush()
+    _attempt(folder, lambda: spec.runner().pretrain(job, folder, report))
+    report.ended(spec.config.pretrain_steps)
     (folder / PRETRAINED_MARK).write_text("")
     return job
 
@@ -122,18 +142,22 @@ def pretrain_job(
 def train_run(
     spec: AgentSpec, run: Run, logdir: Path, sink: Callable[[int], object] | None = None
 ) -> Run:
-    """One run; its evaluations go to ``results.csv``, then it is marked done."""
+    """One run, resumed where a killed attempt left it; its evaluations go to
+    ``results.csv``, then it is marked done (:func:`~lamp_agents.experiment.storage.record_run`,
+    once however often it is attempted)."""
     start = time.monotonic()
-    folder = _fresh(run_folder(logdir, run))
+    folder = run_folder(logdir, run)
     pretrained = None if run.pretraining is None else pretrain_folder(logdir, run.pretraining)
     report = _Reporter(sink or StepFile(folder / STEPS_FILE))
-    spec.runner().train(run, pretrained, folder, report)
-    report.flush()
-    curve = read_rows(folder / "curve.csv")
+    _attempt(folder, lambda: spec.runner().train(run, pretrained, folder, report))
+    report.ended(spec.config.finetune_steps)
+    curve = read_curve(folder)
     if not curve:
-        raise RuntimeError(f"run {run.name} left no evaluations in {folder / 'curve.csv'}")
+        raise RuntimeError(f"run {run.name} left no evaluations in {folder / CURVE_FILE}")
     who = {"arm": run.label, "task": run.task, "seed": run.seed}
-    done = {"steps": curve[-1]["step"], "seconds": round(time.monotonic() - start, 1)}
+    # a resumed run's curve counts the seconds of its earlier attempts too
+    seconds = max(time.monotonic() - start, float(curve[-1]["seconds"]))
+    done = {"steps": curve[-1]["step"], "seconds": round(seconds, 1)}
     record_run(logdir, who, curve, done)
     return run
 

@@ -1,5 +1,6 @@
 """The tiny experiment grid the experiment and Ray tests share: its command, its checks, and
-one launch that is SIGKILLed once a run is done and then rerun to the end."""
+one launch that is SIGKILLed once a run is done (and, if asked, another unit is part way, past
+its first checkpoint) and then rerun to the end."""
 
 import contextlib
 import csv
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from lamp_agents.cli import main
+from lamp_agents.common.runs import CURVE_FILE, DONE_FILE
 from tests.deadlines import deadline, seconds
 
 TASK = "LampReachTarget-v0"
@@ -68,14 +70,27 @@ def alive(pid: int) -> bool:
         return False
 
 
-def launch_until_a_run_is_done(command: list[str], logdir: Path, timeout: float):
-    """Start ``command`` and return its still running process once a run is marked done."""
+def part_way(logdir: Path) -> dict[Path, list[dict[str, str]]]:
+    """The curves of the units that have a checkpoint but have not ended, by folder."""
+    return {
+        folder: rows(folder / CURVE_FILE)
+        for folder in logdir.glob("*/*")
+        if (folder / "model.zip").is_file() and not (folder / DONE_FILE).exists()
+        and rows(folder / CURVE_FILE)
+    }  # fmt: skip
+
+
+def launch_until_a_run_is_done(
+    command: list[str], logdir: Path, timeout: float, mid_unit: bool = False
+):
+    """Start ``command`` and return its still running process once a run is marked done (and,
+    with ``mid_unit``, another unit is part way)."""
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     limit = deadline(timeout)
-    while not rows(logdir / "runs_done.csv"):
-        assert process.poll() is None, "the experiment ended before its first run was recorded"
+    while not rows(logdir / "runs_done.csv") or (mid_unit and not part_way(logdir)):
+        assert process.poll() is None, "the experiment ended before the moment to kill it"
         assert time.monotonic() < limit, "no run finished in time"
-        time.sleep(0.05)
+        time.sleep(0.02)
     return process
 
 
@@ -86,33 +101,38 @@ class Killed:
     logdir: Path
     done: list[dict[str, str]]  # runs_done.csv at the kill
     results: list[dict[str, str]]  # results.csv at the kill
-    models: dict[Path, int]  # finetuned model -> mtime at the kill
+    models: dict[Path, int]  # a finished run's finetuned model -> mtime at the kill
     orphans_left: set[int]  # the killed driver's workers still running 5 s after the kill
     rerun_stdout: str
+    part_way: dict[Path, list[dict[str, str]]]  # the curves of the units killed part way
 
 
 def kill_then_rerun(
-    logdir: Path, *extra: str, first_run_within: float = 180, rerun_here: bool = False
-) -> Killed:
-    """Launch the tiny grid (``ARGS`` + ``extra``), SIGKILL it once a run is done, rerun the
-    same command to the end: in a process of its own, or (``rerun_here``, no ``extra``) in
-    this one without a worker pool, which resumes the same way without the pool's start-up."""
+    logdir: Path, *extra: str, first_run_within: float = 180, rerun_here: bool = False,
+    mid_unit: bool = False,
+) -> Killed:  # fmt: skip
+    """Launch the tiny grid (``ARGS`` + ``extra``), SIGKILL it once a run is done (and, with
+    ``mid_unit``, another unit is past its first checkpoint), rerun the same command to the
+    end: in a process of its own, or (``rerun_here``, no ``extra``) in this one without a
+    worker pool, which resumes the same way without the pool's start-up."""
     command = [sys.executable, "-m", "lamp_agents.cli", *ARGS, *extra, "--logdir", str(logdir)]
-    first = launch_until_a_run_is_done(command, logdir, timeout=first_run_within)
+    first = launch_until_a_run_is_done(command, logdir, first_run_within, mid_unit)
     workers = children(first.pid)
     first.send_signal(signal.SIGKILL)
     first.wait()
     done, results = rows(logdir / "runs_done.csv"), rows(logdir / "results.csv")
-    models = {path: path.stat().st_mtime_ns for path in (logdir / "runs").glob("*/model.zip")}
+    models = {path: path.stat().st_mtime_ns for path in (logdir / "runs").glob("*/model.zip")
+              if (path.parent / DONE_FILE).exists()}  # fmt: skip
     limit = deadline(5)
     while any(map(alive, workers)) and time.monotonic() < limit:
         time.sleep(0.1)
     orphans = set(filter(alive, workers))
+    killed_part_way = part_way(logdir)  # as the rerun finds them, the workers gone
     if rerun_here:
         assert not extra
         with contextlib.redirect_stdout(io.StringIO()) as out:
             run_cli(logdir)
-        return Killed(logdir, done, results, models, orphans, out.getvalue())
+        return Killed(logdir, done, results, models, orphans, out.getvalue(), killed_part_way)
     rerun = subprocess.run(command, capture_output=True, text=True, timeout=seconds(300))
     assert rerun.returncode == 0, rerun.stderr[-2000:]
-    return Killed(logdir, done, results, models, orphans, rerun.stdout)
+    return Killed(logdir, done, results, models, orphans, rerun.stdout, killed_part_way)

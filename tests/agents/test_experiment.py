@@ -1,9 +1,10 @@
 """The ``lamp experiment`` pipeline end to end on the tiny preset: files, statistics, kill and
 resume, ablation grids, bad input.
 
-One tiny grid (1 task, scratch + lamp, 1 seed, 2 spawned workers, feature-SAC) is launched as a
-subprocess, SIGKILLed once a run has finished, and rerun to completion with the same command;
-the other tests reuse its logdir. About a minute in all.
+One tiny grid (1 task, scratch + lamp, 1 seed, 1 spawned worker, feature-SAC) is launched as a
+subprocess, SIGKILLed once a run has finished and the next is past its first checkpoint, and
+rerun to completion with the same command; the other tests reuse its logdir. About a minute in
+all.
 """
 
 import csv
@@ -37,7 +38,7 @@ on_the_grid = pytest.mark.xdist_group("tiny_grid")
 @pytest.fixture(scope="module")
 def killed(tmp_path_factory) -> Killed:
     """The tiny grid on the local backend, killed once a run is done and rerun to the end."""
-    return kill_then_rerun(tmp_path_factory.mktemp("experiment"), rerun_here=True)
+    return kill_then_rerun(tmp_path_factory.mktemp("experiment"), rerun_here=True, mid_unit=True)
 
 
 @pytest.fixture(scope="module")
@@ -60,6 +61,22 @@ def test_sigkill_then_rerun_completes_every_run_once(killed):
     assert after == before
     for path, mtime in killed.models.items():
         assert path.stat().st_mtime_ns == mtime
+
+
+@on_the_grid
+def test_a_unit_killed_part_way_resumes_from_its_checkpoint(killed):
+    """The run killed after its first evaluation went on from it: that curve row is kept as it
+    was (its seconds too) and recorded, once, with the rows made after the kill."""
+    assert len(killed.part_way) == 1
+    ((folder, before),) = killed.part_way.items()
+    assert [int(row["step"]) for row in before] == [30]
+    after = rows(folder / "curve.csv")
+    assert after[: len(before)] == before and [int(row["step"]) for row in after] == [30, 60]
+    arm = folder.name.split("_")[0]
+    recorded = [row for row in rows(killed.logdir / "results.csv") if row["arm"] == arm]
+    assert [(r["step"], float(r["success_rate"])) for r in recorded] == [
+        (r["step"], float(r["success_rate"])) for r in after
+    ]
 
 
 @on_the_grid
@@ -137,11 +154,12 @@ def test_plot_redraws_the_summary_with_the_bootstrap_samples_asked_for(logdir, c
 
 
 @on_the_grid
-def test_unfinished_run_restarts_cleanly(logdir, capsys):
-    """A run with rows but no done mark (as a kill mid-run leaves it) is redone without
-    duplicated rows, from the reused pretraining."""
+def test_a_run_ended_but_not_marked_done_is_recorded_once_from_its_folder(logdir, capsys):
+    """A run with stray rows but no done mark (as a kill between its end and its record leaves
+    it) is recorded from its own finished logdir, without duplicated rows and not retrained."""
     checkpoint = logdir / "pretrain" / "lamp_seed0" / "model.zip"
-    mtime = checkpoint.stat().st_mtime_ns
+    model = logdir / "runs" / f"lamp_{TASK}_seed0" / "model.zip"
+    mtime, model_mtime = checkpoint.stat().st_mtime_ns, model.stat().st_mtime_ns
     done = [row for row in rows(logdir / "runs_done.csv") if row["arm"] != "lamp"]
     with open(logdir / "runs_done.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(done[0]))
@@ -156,6 +174,7 @@ def test_unfinished_run_restarts_cleanly(logdir, capsys):
     steps = sorted(int(r["step"]) for r in rows(logdir / "results.csv") if r["arm"] == "lamp")
     assert steps == [30, 60]
     assert checkpoint.stat().st_mtime_ns == mtime
+    assert model.stat().st_mtime_ns == model_mtime
 
 
 def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
