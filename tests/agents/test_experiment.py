@@ -177,6 +177,30 @@ def test_a_run_ended_but_not_marked_done_is_recorded_once_from_its_folder(logdir
     assert model.stat().st_mtime_ns == model_mtime
 
 
+def test_a_unit_folder_the_run_contract_cannot_resume_is_started_over(tmp_path, capsys):
+    """An older lamp's leftovers (files, no config.json) are emptied, and the unit runs."""
+    from lamp_agents.common.runs import open_run, run_record
+    from lamp_agents.experiment.units import _attempt
+    from lamp_agents.feature_sac.config import PRESETS as SAC_PRESETS
+
+    folder = tmp_path / "runs" / "scratch_seed0"
+    folder.mkdir(parents=True)
+    (folder / "metrics.csv").write_text("step\n")
+    record = run_record("feature-sac", "scratch", SAC_PRESETS["tiny"], SAC_PRESETS, env_id=TASK,
+                        steps=60, eval_every=30, seed=0, device="cpu")  # fmt: skip
+    seen = []
+
+    def unit():
+        seen.append(sorted(path.name for path in folder.iterdir()))
+        with open_run(folder, record) as run:
+            assert not run.resumed
+
+    _attempt(folder, unit)
+    assert seen == [["metrics.csv"], []]
+    assert json.loads((folder / "config.json").read_text()) == record
+    assert "holds files but no config.json" in capsys.readouterr().err
+
+
 def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
     argv = ["experiment", "--preset", "tiny", "--arms", "lamp", "lamp",
             "--prompt-styles", "2", "6", "--seeds", "0", "0", "--workers", "0", "--no-progress",
