@@ -7,7 +7,8 @@ Pretraining runs on ``LampPretrain-v0`` with ``r = alpha * r_RND + (1 - alpha) *
 language-conditioned policy (``lang_embedding`` of each episode's sampled instruction).
 Finetuning conditions the policy on the task's own instruction and trains on its shaped reward.
 The critic's features extractor is kept separate (``share_features_extractor=False``) so that
-``--linear-probe-critic`` freezes the whole critic body, as the paper's critic linear probe does.
+``--linear-probe-critic`` (``finetune_critic="probe"``) freezes the whole critic body under a
+fresh value head, as the paper's critic linear probe does.
 """
 
 import argparse
@@ -55,7 +56,7 @@ tuned = finetune(
     path,
     args.task,
     total_timesteps=args.finetune_steps,
-    probe_critic=args.linear_probe_critic,
+    finetune_critic="probe" if args.linear_probe_critic else None,
     n_envs=args.n_envs,
     seed=args.seed,
     model=model,

@@ -6,17 +6,22 @@ its observations carry ``lang_embedding``. Downstream, the instruction is fixed 
 one instruction with :class:`lamp_rewards.InstructionWrapper`, and the reward is the task's
 shaped reward.
 
-``probe_critic=True`` is the paper's critic linear probe (:func:`linear_probe_critic`): the value
-MLP body (``policy.mlp_extractor.value_net``, and the value features extractor
-``policy.vf_features_extractor`` when the policy was built with
-``share_features_extractor=False``) gets ``requires_grad=False``, so only the value head
-``policy.value_net`` (and the actor) train. With SB3's default shared features extractor the CNN
-is the actor's too and keeps training; pretrain with
-``policy_kwargs={"share_features_extractor": False}`` to probe a fully frozen critic body.
+``finetune_critic`` names what the pretrained critic (PPO's value function) becomes, as
+feature-SAC's field of that name does (:data:`FINETUNE_CRITICS`, :func:`start_critic`): the
+value head ``policy.value_net`` is re-initialised every way (the pretraining's values are of
+another reward), and the value body (``policy.mlp_extractor.value_net``, and the value features
+extractor ``policy.vf_features_extractor`` when the policy was built with
+``share_features_extractor=False``) is frozen (``"probe"``, the paper's critic linear probe,
+:func:`linear_probe_critic`), trained from its pretrained weights (``"bodies"``) or
+re-initialised (``"fresh"``). ``None`` keeps the whole value function as pretrained, trainable.
+With SB3's default shared features extractor the CNN is the actor's too, and is neither frozen
+nor reset; pretrain with ``policy_kwargs={"share_features_extractor": False}`` to probe a fully
+frozen critic body.
 """
 
 from __future__ import annotations
 
+import warnings
 from os import PathLike
 from typing import Any
 
@@ -30,6 +35,7 @@ from torch import nn
 
 import lamp_envs
 from lamp_agents.common.settings import check_count
+from lamp_agents.feature_sac.config import FINETUNE_CRITICS
 from lamp_agents.sb3.action_repeat import ActionRepeat
 from lamp_agents.sb3.safe_load import BoxShape, load_ppo, read_model, space_shapes
 from lamp_rewards import LANG_KEY, InstructionWrapper, RewardModel, load_reward_model
@@ -127,21 +133,74 @@ def linear_probe_critic(model: PPO | SAC) -> list[str]:
     return [name for name, p in policy.named_parameters() if id(p) in frozen]
 
 
+def check_finetune_critic(finetune_critic: object) -> None:
+    """A ValueError unless ``finetune_critic`` is one of :data:`FINETUNE_CRITICS`."""
+    if finetune_critic not in FINETUNE_CRITICS:
+        raise ValueError(
+            f"finetune_critic must be one of {FINETUNE_CRITICS}, got {finetune_critic!r}"
+        )
+
+
+def start_critic(model: PPO, finetune_critic: str) -> list[str]:
+    """A loaded PPO's value function made ready for a task as ``finetune_critic`` names
+    (module docs); returns the names of the parameters re-initialised. The actor keeps its
+    weights and its Adam moments; the value function's moments are dropped (they are of the
+    pretraining's reward), as feature-SAC's critics get a fresh optimizer."""
+    check_finetune_critic(finetune_critic)
+    policy = model.policy
+    bodies: list[nn.Module] = [policy.mlp_extractor.value_net]
+    if not policy.share_features_extractor:
+        bodies.append(policy.vf_features_extractor)
+    reset = [policy.value_net, *(bodies if finetune_critic == "fresh" else [])]
+    for layer in (layer for module in reset for layer in module.modules()):
+        if hasattr(layer, "reset_parameters"):
+            layer.reset_parameters()
+    if finetune_critic == "probe":
+        linear_probe_critic(model)
+    for module in (policy.value_net, *bodies):
+        for parameter in module.parameters():
+            policy.optimizer.state.pop(parameter, None)
+    fresh = {id(p) for module in reset for p in module.parameters()}
+    return [name for name, p in policy.named_parameters() if id(p) in fresh]
+
+
+def _critic_choice(finetune_critic: str | None, probe_critic: bool | None) -> str | None:
+    """``finetune_critic``, or what the older ``probe_critic=True/False`` meant."""
+    if probe_critic is None:
+        return finetune_critic
+    if finetune_critic is not None:
+        raise ValueError("give finetune_critic, not probe_critic as well (its older name)")
+    warnings.warn(
+        "probe_critic is now finetune_critic: probe_critic=True is finetune_critic='probe', "
+        "False is finetune_critic=None",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    return "probe" if probe_critic else None
+
+
 def load_for_finetuning(
     pretrained_path: str | PathLike,
     venv: VecEnv,
-    probe_critic: bool = False,
+    finetune_critic: str | None = None,
     device: str = "cpu",
+    *,
+    probe_critic: bool | None = None,
     **ppo_kwargs: Any,
 ) -> PPO:
-    """The checkpoint as a PPO on ``venv`` (checked first), optionally critic-probed; read
-    with no code run from the file (:func:`~lamp_agents.sb3.safe_load.load_ppo`).
+    """The checkpoint as a PPO on ``venv`` (checked first), its critic as ``finetune_critic``
+    names (:func:`start_critic`; ``None``: as pretrained); read with no code run from the file
+    (:func:`~lamp_agents.sb3.safe_load.load_ppo`). ``probe_critic``: the older keyword
+    (``True`` is ``finetune_critic="probe"``).
 
     ``ppo_kwargs`` override saved hyperparameters (e.g. ``n_steps``, ``batch_size``)."""
+    finetune_critic = _critic_choice(finetune_critic, probe_critic)
+    if finetune_critic is not None:
+        check_finetune_critic(finetune_critic)
     check_spaces(pretrained_path, venv)
     model = load_ppo(pretrained_path, venv, device=device, **ppo_kwargs)
-    if probe_critic:
-        linear_probe_critic(model)
+    if finetune_critic is not None:
+        start_critic(model, finetune_critic)
     return model
 
 
@@ -150,7 +209,7 @@ def finetune(
     env_id: str,
     instruction: str | None = None,
     total_timesteps: int = 2048,
-    probe_critic: bool = False,
+    finetune_critic: str | None = None,
     n_envs: int = 1,
     seed: int = 0,
     model: RewardModel | None = None,
@@ -158,14 +217,19 @@ def finetune(
     vec_env_cls: type[VecEnv] = DummyVecEnv,
     device: str = "cpu",
     callback: BaseCallback | None = None,
+    *,
+    probe_critic: bool | None = None,
     **ppo_kwargs: Any,
 ) -> PPO:
-    """Load a pretrained PPO and train it on ``env_id``'s shaped reward.
+    """Load a pretrained PPO, its critic as ``finetune_critic`` names (module docs; ``None``:
+    as pretrained), and train it on ``env_id``'s shaped reward.
 
     The env's ``image_size`` defaults to the checkpoint's, and a language-conditioned checkpoint
     gets :func:`make_instructed_venv`'s instruction (``instruction``, default the task's first,
-    embedded by ``model``, default the built-in one).
+    embedded by ``model``, default the built-in one). ``probe_critic``: the older keyword
+    (``True`` is ``finetune_critic="probe"``).
     """
+    finetune_critic = _critic_choice(finetune_critic, probe_critic)
     expected_obs, _ = checkpoint_spaces(pretrained_path)
     env_kwargs = {"reward_type": "shaped", **(env_kwargs or {})}
     if "image_front" in expected_obs:
@@ -180,19 +244,20 @@ def finetune(
         venv = make_vec_env(
             env_id, n_envs=n_envs, seed=seed, vec_env_cls=vec_env_cls, env_kwargs=env_kwargs
         )
-    agent = load_for_finetuning(
-        pretrained_path, venv, probe_critic, device=device, **ppo_kwargs
-    )
+    agent = load_for_finetuning(pretrained_path, venv, finetune_critic, device, **ppo_kwargs)
     agent.set_random_seed(seed)
     agent.learn(total_timesteps=total_timesteps, callback=callback)
     return agent
 
 
 __all__ = [
+    "FINETUNE_CRITICS",
+    "check_finetune_critic",
     "check_spaces",
     "checkpoint_spaces",
     "finetune",
     "linear_probe_critic",
     "load_for_finetuning",
     "make_instructed_venv",
+    "start_critic",
 ]

@@ -21,7 +21,11 @@ import lamp_envs
 from lamp_agents.common.devices import check_device
 from lamp_agents.common.runs import EVAL_EVERY, RunResult, check_pretrained, open_run, run_record
 from lamp_agents.common.settings import SideBySideEvaluation, check_finite, check_positive
-from lamp_agents.sb3.finetune import load_for_finetuning, make_instructed_venv
+from lamp_agents.sb3.finetune import (
+    check_finetune_critic,
+    load_for_finetuning,
+    make_instructed_venv,
+)
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
 from lamp_agents.sb3.runs import MODEL_FILE, learn
@@ -47,6 +51,9 @@ class PPOConfig(SideBySideEvaluation):
     max_episode_steps: int = 150
     eval_episodes: int = 20
     eval_envs: int = 20  # evaluation episodes run side by side (one batch per step)
+    # Finetuning: what the pretrained value function becomes (feature-SAC's FINETUNE_CRITICS,
+    # lamp_agents.sb3.finetune); the actor is always kept and trained.
+    finetune_critic: str = "probe"
 
     def __post_init__(self) -> None:
         """Refuse values SB3 would fail on inside a run (or silently misuse)."""
@@ -63,6 +70,7 @@ class PPOConfig(SideBySideEvaluation):
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.ent_coef < 0:
             raise ValueError(f"ent_coef must be >= 0, got {self.ent_coef}")
+        check_finetune_critic(self.finetune_critic)
 
     def ppo_kwargs(self) -> dict[str, Any]:
         return {
@@ -216,9 +224,11 @@ def finetune(
     report: Callable[[int], object] | None = None,
     **overrides: Any,
 ) -> RunResult:
-    """A pretrained PPO (its logdir) on ``env_id``'s shaped reward with the critic's body
-    frozen, conditioned on one instruction (the task's first, or the one given) embedded by
-    the pretraining's language model; ``overrides`` replace config fields."""
+    """A pretrained PPO (its logdir) on ``env_id``'s shaped reward, its critic as the config's
+    ``finetune_critic`` names (default ``"probe"``: the body frozen under a fresh value head,
+    :func:`~lamp_agents.sb3.finetune.start_critic`), conditioned on one instruction (the task's
+    first, or the one given) embedded by the pretraining's language model; ``overrides``
+    replace config fields."""
     _check_task(env_id)
     if tune_instruction:
         raise ValueError("tune_instruction is not built for the PPO agent: give --instruction")
@@ -236,8 +246,8 @@ def finetune(
             return run.finished()
         model = load_reward_model(*settings.values(), device=device)
         venv = _task_venv(env_id, config, model, seed, instruction=instruction)
-        agent = load_for_finetuning(Path(pretrained) / MODEL_FILE, venv, probe_critic=True,
-                                    device=device, **config.ppo_kwargs())  # fmt: skip
+        agent = load_for_finetuning(Path(pretrained) / MODEL_FILE, venv, config.finetune_critic,
+                                    device, **config.ppo_kwargs())  # fmt: skip
         agent.set_random_seed(seed)
         eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_sub_envs,
                                instruction)  # fmt: skip

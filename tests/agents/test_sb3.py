@@ -20,6 +20,7 @@ from lamp_agents.sb3 import (
     load_for_finetuning,
     make_instructed_venv,
     make_pretrain_venv,
+    ppo,
 )
 from lamp_agents.sb3.evaluation import evaluate
 from lamp_rewards import LANG_KEY, load_reward_model
@@ -210,7 +211,7 @@ def test_linear_probe_critic_keeps_the_critic_body(pretrained, model):
         path,
         "LampReachTarget-v0",
         total_timesteps=16,
-        probe_critic=True,
+        finetune_critic="probe",
         model=model,
         **TINY_PPO,
     )
@@ -221,6 +222,50 @@ def test_linear_probe_critic_keeps_the_critic_body(pretrained, model):
         not torch.equal(value, head[key])
         for key, value in tuned.policy.value_net.state_dict().items()
     )
+
+
+def weights(module):
+    return torch.cat([p.detach().flatten().clone() for p in module.parameters()])
+
+
+@pytest.mark.parametrize("protocol", [None, "probe", "bodies", "fresh"])
+def test_each_finetuning_protocol_resets_freezes_and_keeps_what_it_says(
+    pretrained, model, protocol
+):
+    """feature-SAC's finetune_critic protocols on PPO's value function: the head fresh every
+    way, the body frozen, trained or fresh; the actor and the shared CNN kept as pretrained."""
+    path, agent = pretrained
+    venv = make_instructed_venv("LampReachTarget-v0", model, env_kwargs={"image_size": SIZE})
+    loaded = load_for_finetuning(path, venv, protocol, **TINY_PPO)
+    old, new = agent.policy, loaded.policy
+
+    def kept(part):
+        return torch.equal(weights(new.get_submodule(part)), weights(old.get_submodule(part)))
+
+    assert all(map(kept, ("features_extractor", "action_net", "mlp_extractor.policy_net")))
+    body = "mlp_extractor.value_net"
+    head_kept, body_kept = kept("value_net"), kept(body)
+    expected = {None: (True, True), "probe": (False, True), "bodies": (False, True),
+                "fresh": (False, False)}  # fmt: skip
+    assert (head_kept, body_kept) == expected[protocol]
+    frozen = not any(p.requires_grad for p in new.get_submodule(body).parameters())
+    assert frozen == (protocol == "probe")
+    moments = new.optimizer.state
+    assert all(p in moments for p in new.action_net.parameters())
+    assert all((p in moments) == (protocol is None) for p in new.value_net.parameters())
+
+
+def test_the_older_probe_critic_keyword_still_probes(pretrained, model):
+    path, _ = pretrained
+    venv = make_instructed_venv("LampReachTarget-v0", model, env_kwargs={"image_size": SIZE})
+    with pytest.warns(DeprecationWarning, match="probe_critic is now finetune_critic"):
+        loaded = load_for_finetuning(path, venv, probe_critic=True, **TINY_PPO)
+    assert not any(p.requires_grad for p in loaded.policy.mlp_extractor.value_net.parameters())
+    with pytest.raises(ValueError, match="finetune_critic must be one of"):
+        load_for_finetuning(path, venv, "linear", **TINY_PPO)
+    assert ppo.get_config().finetune_critic == "probe"  # the ppo agent's: the paper's probe
+    with pytest.raises(ValueError, match="finetune_critic must be one of"):
+        ppo.get_config(finetune_critic="linear")
 
 
 def test_mismatched_checkpoint_is_refused(pretrained):
