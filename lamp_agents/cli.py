@@ -27,13 +27,12 @@ from lamp_agents.common.arguments import (
 from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
 from lamp_agents.common.registry import AGENTS, DEFAULT_AGENT
 from lamp_agents.common.runs import EVAL_EVERY
-from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS, default_logdir
-from lamp_agents.experiment.driver import BACKENDS
+from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS
+from lamp_agents.experiment.backends import BACKENDS
+from lamp_agents.experiment.commands import DEFAULT_PRESET
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
 from lamp_envs import PRETRAIN_ENV_ID
 from lamp_rewards import DEFAULT_PROMPT_STYLE
-
-DEFAULT_PRESET = "quick"
 
 
 def _bootstrap_argument(
@@ -46,94 +45,19 @@ def _bootstrap_argument(
     )  # fmt: skip
 
 
-def _named_paths(pairs: Sequence[str]) -> dict[str, str]:
-    """``["r3m=PATH", ...]`` -> ``{"r3m": "PATH"}``."""
-    out = {}
-    for pair in pairs:
-        name, sep, path = pair.partition("=")
-        if not sep or not name or not path:
-            raise ValueError(f"--reward-checkpoint takes NAME=PATH, got {pair!r}")
-        out[name] = path
-    return out
+def _experiment_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any], int]:
+    """The handler of ``lamp experiment`` / ``lamp plot``
+    (:mod:`lamp_agents.experiment.commands`), usage errors as exit 2."""
 
+    def handler(args: argparse.Namespace) -> int:
+        from lamp_agents.experiment import commands
 
-def _experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from lamp_agents.experiment import get_preset, run_experiment
-    from lamp_agents.experiment.runners import agent_overrides
+        try:
+            return getattr(commands, name)(args)
+        except (ValueError, OSError) as error:  # OSError: a logdir that is a file, unwritable
+            parser.error(str(error))  # exits with status 2 and the message (valid names too)
 
-    try:
-        config = get_preset(
-            args.preset,
-            pretrain_steps=args.pretrain_steps,
-            finetune_steps=args.finetune_steps,
-            eval_every=args.eval_every,
-        )
-        args.logdir = args.logdir or default_logdir(config.name)
-        done = run_experiment(
-            config,
-            agent=args.agent,
-            agent_overrides=agent_overrides(args.agent, args.set),
-            arms=args.arms,
-            tasks=args.tasks,
-            seeds=args.seeds,
-            prompt_styles=args.prompt_styles,
-            reward_models=args.reward_models,
-            reward_checkpoints=_named_paths(args.reward_checkpoint),
-            tune_instruction=args.tune_instruction,
-            logdir=args.logdir,
-            workers=args.workers,
-            progress=not args.no_progress,
-            backend=args.backend,
-            address=args.address,
-            device=args.device,
-        )
-    except (ValueError, OSError) as error:  # OSError: a logdir that is a file, or unwritable
-        parser.error(str(error))  # exits with status 2 and the message (valid names included)
-    print(f"{len(done)} run(s) finished in this call")
-    return _draw([args.logdir], parser, args.bootstrap_reps)
-
-
-def _plot(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    """``lamp plot``: one experiment logdir (``--logdir``, or given alone), or run logdirs with
-    their figure's options; an option the chosen kind does not take is refused, not dropped."""
-    from lamp_agents.experiment.plots import is_experiment_logdir
-
-    if args.logdir and args.logdirs:
-        parser.error(f"give --logdir or logdirs, not both ({args.logdirs} would be ignored)")
-    default = [str(default_logdir(DEFAULT_PRESET))]
-    logdirs = [args.logdir] if args.logdir else args.logdirs or default
-    figure = {"out": args.out, "window": args.window, "title": args.title}
-    if len(logdirs) == 1 and is_experiment_logdir(logdirs[0]):
-        options = [f"--{name}" for name, value in figure.items() if value is not None]
-        if options:
-            parser.error(f"{logdirs[0]} is an experiment's logdir, whose figures take no "
-                         f"{', '.join(options)} (those are for run logdirs)")  # fmt: skip
-        return _draw(logdirs, parser, args.bootstrap_reps or BOOTSTRAP_REPS)
-    if args.bootstrap_reps is not None:
-        parser.error("--bootstrap-reps is for an experiment's logdir: a figure of run logdirs "
-                     "has no intervals")  # fmt: skip
-    figure = {"out": "curves.png", "window": 5} | {k: v for k, v in figure.items() if v is not None}
-    return _draw(logdirs, parser, BOOTSTRAP_REPS, **figure)
-
-
-def _draw(
-    logdirs: list[str], parser: argparse.ArgumentParser, reps: int, **run_figure: Any
-) -> int:
-    """An experiment logdir's summary, table and figures (``reps`` bootstrap samples per
-    interval), or one figure of run logdirs."""
-    from lamp_agents.experiment.plots import is_experiment_logdir, plot_runs, report
-
-    try:
-        if len(logdirs) == 1 and is_experiment_logdir(logdirs[0]):
-            table, files = report(logdirs[0], reps)
-            print(table)
-        else:
-            files = [plot_runs(logdirs, **run_figure)]
-    except (ValueError, OSError) as error:  # FileNotFoundError: not a run's logdir
-        parser.error(str(error))
-    for path in files:
-        print(f"wrote {path}")
-    return 0
+    return handler
 
 
 def _diagnose(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
@@ -333,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--eval-every", type=positive_int, help="override the preset's")
     exp.add_argument("--no-progress", action="store_true", help="no progress bar")
     _bootstrap_argument(exp)
-    exp.set_defaults(handler=lambda args: _experiment(args, exp))
+    exp.set_defaults(handler=_experiment_command("experiment", exp))
 
     plot = sub.add_parser(
         "plot",
@@ -353,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plot.add_argument("--title", help="the runs' figure's title")
     _bootstrap_argument(plot, default=None)
-    plot.set_defaults(handler=lambda args: _plot(args, plot))
+    plot.set_defaults(handler=_experiment_command("plot", plot))
 
     diag = sub.add_parser(
         "diagnose",
@@ -403,7 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
         "finetune",
         help="finetune a pretrained agent on a downstream task",
         description="Finetune every part on the task's shaped reward except the critic, which "
-        "is linear-probed; the networks' sizes are the checkpoint's.",
+        "is linear-probed (feature-sac, ppo: --set finetune_critic=bodies trains its body, "
+        "=fresh re-initialises it); the networks' sizes are the checkpoint's.",
         epilog=AGENT_PRESETS,
     )
     fin.add_argument(

@@ -10,6 +10,7 @@ driver.py       the grid to run, the progress bar, resuming
 stats.py        rliable's IQM, intervals and probabilities of improvement -> summary.json
 plots.py        the experiment's figures and table, and ``lamp plot``'s run figures
 report.py       markdown tables of results from their files
+commands.py     ``lamp experiment`` and ``lamp plot`` on their parsed arguments
 """
 
 from lamp_agents.experiment.driver import run_experiment
