@@ -325,8 +325,9 @@ def finetune(
     Actor and temperature train fully; the critics are linear-probed (bodies frozen, output
     layers trained), as in the paper, or what ``finetune_critic`` names
     (:func:`start_finetuning`), after ``critic_warmup`` critic-only updates. The replay buffer
-    starts empty (a resumed finetuning's: as its checkpoint saved it). ``overrides`` replace config fields (the networks' sizes stay the
-    checkpoint's). The instruction is embedded by the pretraining's language model.
+    starts empty (a resumed finetuning's: as its checkpoint saved it). ``overrides`` replace
+    config fields (the networks' sizes stay the checkpoint's). The instruction is embedded by
+    the pretraining's language model.
     """
     _check_task(env_id)
     check_pretrained(pretrained, AGENT)
