@@ -58,6 +58,8 @@ def _resume(agent: BaseAlgorithm, logdir: Path) -> None:
     agent.num_timesteps = int(saved.plain("num_timesteps"))
     if not isinstance(agent, OffPolicyAlgorithm):
         return
+    if agent.num_timesteps > agent.learning_starts:  # the first update round, and with it a
+        agent.critic_warmup = 0  # finetuning's critic-only warm-up, ran before the checkpoint
     replay = logdir / REPLAY_FILE
     if _keeps_replay(agent) and saved_step(replay) == agent.num_timesteps:
         load_replay(agent.replay_buffer, replay)

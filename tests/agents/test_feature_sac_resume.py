@@ -12,6 +12,7 @@ from lamp_agents.feature_sac import train
 from lamp_agents.feature_sac.config import get_config
 from lamp_agents.feature_sac.replay import FeatureReplayBuffer
 from lamp_agents.sb3.replay_file import REPLAY_FILE, load_replay, save_replay, saved_step
+from lamp_envs import PRETRAIN_ENV_ID
 from tests.agents.test_feature_sac_levers import ACTIONS, SPACE, batch, filled_buffer
 
 TASK = "LampReachTarget-v0"
@@ -162,3 +163,23 @@ def test_a_replay_of_another_step_than_the_model_is_refilled(tmp_path, monkeypat
                                      progress=False).agent  # fmt: skip
     assert agent.learning_starts == config.learning_starts + 20
     assert agent.replay_buffer.pos == 60 - 20
+
+
+def test_a_resumed_finetuning_does_not_warm_its_critics_up_again(tmp_path, monkeypatch):
+    config = get_config("tiny", max_episode_steps=10, learning_starts=10)
+    pretrained, logdir, steps, every, warmup = tmp_path / "pre", tmp_path / "run", 60, 20, 7
+    train.pretrain(PRETRAIN_ENV_ID, pretrained, 20, config, eval_every=20, progress=False)
+    write = CurveLog.write
+
+    def dying(self, step, scores):
+        if step == 2 * every:
+            raise Killed
+        return write(self, step, scores)
+
+    monkeypatch.setattr(CurveLog, "write", dying)
+    settings = {"eval_every": every, "progress": False, "critic_warmup": warmup}
+    with pytest.raises(Killed):
+        train.finetune(TASK, logdir, steps, pretrained, **settings)
+    monkeypatch.setattr(CurveLog, "write", write)
+    agent = train.finetune(TASK, logdir, steps, pretrained, **settings).agent
+    assert agent._n_updates == steps - every  # this attempt's: one per step, no second warm-up
