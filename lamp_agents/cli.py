@@ -326,9 +326,11 @@ def build_parser() -> argparse.ArgumentParser:
     fin = sub.add_parser(
         "finetune",
         help="finetune a pretrained agent on a downstream task",
-        description="Finetune every part on the task's shaped reward except the critic, which "
-        "is linear-probed (feature-sac, ppo: --set finetune_critic=bodies trains its body, "
-        "=fresh re-initialises it); the networks' sizes are the checkpoint's.",
+        description="Finetune the pretrained actor on the task's shaped reward; the critic "
+        "becomes what finetune_critic names (feature-sac: fresh, re-initialised, by default; "
+        "ppo: probe; =probe is the paper's linear probe, =bodies trains the pretrained body "
+        "under a fresh head). MWM follows the paper: its critic is linear-probed on the world "
+        "model's latent. The networks' sizes are the checkpoint's.",
         epilog=AGENT_PRESETS,
     )
     fin.add_argument(

@@ -8,9 +8,11 @@ Arms (the paper's Figure 5 and its baselines):
     lamp     pretrained on 0.9 * r_novelty(P2E) + 0.1 * r_LAMP                (alpha = 0.9)
     vlm      pretrained on the VLM's language reward only                    (alpha = 0)
 
-A pretrained arm is finetuned with the paper's protocol (the task's instruction, critic
-linear-probed). Ablation grids repeat the pretrained arms for other prompt styles (Figure 6) or
-reward models (Figure 7); their runs are labelled ``lamp@style6``, ``lamp@r3m``, ...
+A pretrained arm is finetuned on the task's instruction with its agent's finetuning protocol
+(``finetune_critic``: feature-SAC re-initialises its critics, as measured best; MWM keeps the
+paper's linear probe). Ablation grids repeat the pretrained arms for other prompt styles
+(Figure 6) or reward models (Figure 7); their runs are labelled ``lamp@style6``, ``lamp@r3m``,
+...
 
 An experiment preset is a BUDGET (steps, evaluations, the default grid); the agent's own sizes
 and schedule are its config preset (``agent_preset``, e.g. feature-SAC's ``default``).

@@ -51,8 +51,10 @@ class FeatureSACConfig(SideBySideEvaluation):
     novelty_hidden: tuple[int, ...] = (256, 256)
     alpha: float = 0.9  # r = alpha * r_novelty + (1 - alpha) * r_LAMP
     # Finetuning: what the pretrained critics become (FINETUNE_CRITICS; the actor is always kept
-    # and trained), and how many critic-only updates come before the first actor update.
-    finetune_critic: str = "probe"
+    # and trained), and how many critic-only updates come before the first actor update. The
+    # default is the protocol that finetuned best in a side-by-side measurement (the docs'
+    # finetuning-protocols page); "probe" is the paper's.
+    finetune_critic: str = "fresh"
     critic_warmup: int = 0
 
     def __post_init__(self) -> None:

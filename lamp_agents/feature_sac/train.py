@@ -322,9 +322,9 @@ def finetune(
     """A pretrained agent (its logdir) on ``env_id``'s shaped reward, conditioned on one fixed
     instruction (the task's first, the one given, or the best of ``tune_instruction``).
 
-    Actor and temperature train fully; the critics are linear-probed (bodies frozen, output
-    layers trained), as in the paper, or what ``finetune_critic`` names
-    (:func:`start_finetuning`), after ``critic_warmup`` critic-only updates. The replay buffer
+    Actor and temperature train fully; the critics become what ``finetune_critic`` names
+    (:func:`start_finetuning`; the paper's linear probe is ``"probe"``), after
+    ``critic_warmup`` critic-only updates. The replay buffer
     starts empty (a resumed finetuning's: as its checkpoint saved it). ``overrides`` replace
     config fields (the networks' sizes stay the checkpoint's). The instruction is embedded by
     the pretraining's language model.

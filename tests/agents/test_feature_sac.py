@@ -122,7 +122,7 @@ def test_scratch_trains_the_critic_body_and_finetuning_linear_probes_it(tmp_path
         torch.testing.assert_close(q[-1].weight, target[-1].weight)
     tuned = train.finetune(
         "LampPushButton-v0", tmp_path / "ft", steps, tmp_path / "pre", eval_every=10_000,
-        progress=False,
+        progress=False, finetune_critic="probe",
     ).agent  # fmt: skip
     for a, b in zip(bodies, critic_bodies(tuned), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
