@@ -1,5 +1,7 @@
 """Writing a run's files so that a failed write loses nothing: each file is written to a
-temporary sibling and renamed over the old one only when whole.
+temporary sibling and renamed over the old one only when whole. The CSV files (curves, logs,
+an experiment's results) are all written here: appended a row at a time under a lock
+(:func:`append_rows`), or rewritten whole through :func:`replacing` (:func:`write_rows`).
 
 A full disk surfaces from NumPy, torch's zip writer or SB3 as an ``OSError`` or a bare
 ``RuntimeError("... file write failed")``; :func:`replacing` turns either into one
@@ -9,12 +11,15 @@ version is intact.
 
 from __future__ import annotations
 
+import csv
 import errno
+import fcntl
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 MiB = 2**20
 
@@ -37,6 +42,29 @@ def replacing(path: str | Path) -> Iterator[Path]:
             f"(a full disk fails this way: free some space and run the command again, it "
             f"resumes); {kept}",
         ) from error
+
+
+def append_rows(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
+    """Append rows (header first if the file is new) under an exclusive lock, flushed at once;
+    keys outside ``columns`` are ignored."""
+    with open(path, "a", newline="") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+            if f.tell() == 0:
+                writer.writeheader()
+            writer.writerows(rows)
+            f.flush()
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def write_rows(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
+    """Replace ``path`` by a CSV file of ``rows`` (header first), atomically (:func:`replacing`)."""
+    with replacing(path) as tmp, tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def _free_bytes(folder: Path) -> int:

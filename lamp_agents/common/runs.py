@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from lamp_agents.common.files import replacing
+from lamp_agents.common.files import append_rows, replacing, write_rows
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
 
 SCHEMA = "lamp-run/2"
@@ -207,10 +207,7 @@ class CurveLog:
         rows = [r for r in read_curve(logdir) if int(r["step"]) <= resume_step]
         self.offset = float(rows[-1]["seconds"]) if rows else 0.0
         self.last_step = int(rows[-1]["step"]) if rows else -1
-        with replacing(self.path) as tmp, tmp.open("w", newline="") as file:
-            writer = csv.DictWriter(file, CURVE_COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
+        write_rows(self.path, CURVE_COLUMNS, rows)
         self.start = time.monotonic()
 
     def write(self, step: int, scores: Mapping[str, float]) -> dict[str, Any]:
@@ -219,8 +216,7 @@ class CurveLog:
         row = {"step": step, "success_rate": scores["success_rate"], "return": scores["return"],
                "eval_return": scores.get("eval_return", 0.0),
                "seconds": round(self.offset + time.monotonic() - self.start, 3)}  # fmt: skip
-        with self.path.open("a", newline="") as file:
-            csv.DictWriter(file, CURVE_COLUMNS).writerow(row)
+        append_rows(self.path, CURVE_COLUMNS, [row])
         self.last_step = step
         return row
 

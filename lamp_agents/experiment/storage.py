@@ -20,32 +20,18 @@ from __future__ import annotations
 import csv
 import fcntl
 import json
-import os
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
+from lamp_agents.common.files import append_rows, write_rows
 from lamp_agents.common.locks import DONE_FILE, DRIVER_LOCK, RESULTS_FILE, lock
 
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
 CONFIG_FILE = "config.json"
 WORKER_LOCK, RECORD_LOCK = ".workers.lock", ".record.lock"
-
-
-def append_rows(path: Path, columns: Sequence[str], rows: Sequence[dict[str, Any]]) -> None:
-    """Append rows (header first if the file is new) under an exclusive lock, flushed at once."""
-    with open(path, "a", newline="") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-            if f.tell() == 0:
-                writer.writeheader()
-            writer.writerows(rows)
-            f.flush()
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -96,12 +82,7 @@ def _rewrite_results(logdir: Path, keep: Callable[[dict[str, str]], bool]) -> in
     rows = read_rows(path)
     kept = [row for row in rows if keep(row)]
     if len(kept) < len(rows):
-        tmp = path.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=RESULT_COLUMNS)
-            writer.writeheader()
-            writer.writerows(kept)
-        os.replace(tmp, path)
+        write_rows(path, RESULT_COLUMNS, kept)
     return len(rows) - len(kept)
 
 
@@ -144,7 +125,6 @@ __all__ = [
     "DONE_FILE",
     "RESULTS_FILE",
     "RESULT_COLUMNS",
-    "append_rows",
     "claim_config",
     "drop_unfinished_rows",
     "finished_runs",

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from lamp_agents.common.files import append_rows, write_rows
 from lamp_agents.common.runs import CurveLog, evaluation_at
 from lamp_agents.common.video import save_gif
 from lamp_agents.mwm.agent import MWMAgent, PolicyState
@@ -65,8 +66,7 @@ class MetricsLog:
         if not set(row) <= set(self.columns):
             self.columns += [k for k in row if k not in self.columns]
             self._rewrite_header()
-        with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, self.columns).writerow(row)
+        append_rows(self.path, self.columns, [row])
         if self.writer is not None:
             for key, value in values.items():
                 self.writer.add_scalar(f"{kind}/{key}", value, step)
@@ -76,10 +76,7 @@ class MetricsLog:
         if self.path.exists():
             with self.path.open() as f:
                 rows = list(csv.DictReader(f))
-        with self.path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, self.columns)
-            writer.writeheader()
-            writer.writerows(rows)
+        write_rows(self.path, self.columns, rows)
 
 
 def evaluate(

@@ -9,9 +9,9 @@ from types import SimpleNamespace
 
 import pytest
 
+from lamp_agents.common.files import append_rows
 from lamp_agents.common.runs import CURVE_COLUMNS, CURVE_FILE
 from lamp_agents.experiment.report import main, on_page_markdown, render
-from lamp_agents.experiment.storage import append_rows
 
 # Two settings of one field, two seeds each: final success 0.25 / 0.75 and 0.0 / 0.5.
 FINALS = {(3e-4, 0): 0.25, (3e-4, 1): 0.75, (1e-3, 0): 0.0, (1e-3, 1): 0.5}
