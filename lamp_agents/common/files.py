@@ -25,10 +25,12 @@ MiB = 2**20
 
 
 @contextmanager
-def replacing(path: str | Path) -> Iterator[Path]:
-    """``with replacing(path) as tmp:`` write ``tmp``; on leaving, ``tmp`` replaces ``path``."""
+def replacing(path: str | Path, per_process: bool = False) -> Iterator[Path]:
+    """``with replacing(path) as tmp:`` write ``tmp``; on leaving, ``tmp`` replaces ``path``.
+    ``per_process``: a temporary name of this process's own, where two processes may write the
+    same file at once (the last whole one wins)."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp" if per_process else path.name + ".tmp")
     try:
         yield tmp
         os.replace(tmp, path)

@@ -16,6 +16,8 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image
 
+from lamp_agents.common.files import replacing
+
 Policy = Callable[[Any], Any]
 
 
@@ -49,17 +51,16 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float =
     images = [Image.fromarray(np.asarray(frame, dtype=np.uint8)) for frame in frames]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # one per writer
-    images[0].save(
-        tmp,
-        format="GIF",
-        save_all=True,
-        append_images=images[1:],
-        duration=round(1000 / fps),  # GIF frame delays are whole hundredths of a second
-        loop=0,
-        optimize=True,
-    )
-    os.replace(tmp, path)
+    with replacing(path, per_process=True) as tmp:
+        images[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=round(1000 / fps),  # GIF frame delays are whole hundredths of a second
+            loop=0,
+            optimize=True,
+        )
     return path
 
 
