@@ -20,6 +20,19 @@ from collections.abc import Sequence
 from typing import Any
 
 _TRUE, _FALSE = {"1", "true", "yes", "on"}, {"0", "false", "no", "off"}
+# What a pretrained critic (PPO: value function) becomes at finetuning, the ``finetune_critic``
+# field of the agents that have one: "probe", the paper's linear probe (bodies frozen under fresh
+# output layers); "bodies", bodies trained from their pretrained weights under fresh output
+# layers (URLB); "fresh", re-initialised whole (Mastering URLB's critic reset, PEBBLE's reset).
+FINETUNE_CRITICS = ("probe", "bodies", "fresh")
+
+
+def check_finetune_critic(finetune_critic: object) -> None:
+    """A ValueError unless ``finetune_critic`` is one of :data:`FINETUNE_CRITICS`."""
+    if finetune_critic not in FINETUNE_CRITICS:
+        raise ValueError(
+            f"finetune_critic must be one of {FINETUNE_CRITICS}, got {finetune_critic!r}"
+        )
 
 
 def _parse(text: str, kind: Any, name: str) -> Any:
@@ -125,7 +138,9 @@ class SideBySideEvaluation:
 
 
 __all__ = [
+    "FINETUNE_CRITICS",
     "SideBySideEvaluation",
+    "check_finetune_critic",
     "check_count",
     "check_finite",
     "check_positive",

@@ -9,13 +9,14 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
-from lamp_agents.common.settings import SideBySideEvaluation, check_finite
+from lamp_agents.common.settings import (
+    FINETUNE_CRITICS,
+    SideBySideEvaluation,
+    check_finetune_critic,
+    check_finite,
+)
 
 NOVELTIES = ("p2e", "rnd")
-# "probe": the paper's linear probe, bodies frozen under fresh output layers; "bodies": bodies
-# trained from their pretrained weights under fresh output layers (URLB); "fresh": critics
-# re-initialised whole (Mastering URLB's init_critic=false; PEBBLE's reset).
-FINETUNE_CRITICS = ("probe", "bodies", "fresh")
 
 
 @dataclass(frozen=True)
@@ -89,10 +90,7 @@ class FeatureSACConfig(SideBySideEvaluation):
             )
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
-        if self.finetune_critic not in FINETUNE_CRITICS:
-            raise ValueError(
-                f"finetune_critic must be one of {FINETUNE_CRITICS}, got {self.finetune_critic!r}"
-            )
+        check_finetune_critic(self.finetune_critic)
         if not isinstance(self.critic_warmup, int) or self.critic_warmup < 0:
             raise ValueError(f"critic_warmup must be an integer >= 0, got {self.critic_warmup!r}")
         if self.novelty not in NOVELTIES:

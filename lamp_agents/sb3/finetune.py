@@ -7,10 +7,11 @@ one instruction with :class:`lamp_rewards.InstructionWrapper`, and the reward is
 shaped reward.
 
 ``finetune_critic`` names what the pretrained critic (PPO's value function) becomes, as
-feature-SAC's field of that name does (:data:`FINETUNE_CRITICS`, :func:`start_critic`): the
-value head ``policy.value_net`` is re-initialised every way (the pretraining's values are of
-another reward), and the value body (``policy.mlp_extractor.value_net``, and the value features
-extractor ``policy.vf_features_extractor`` when the policy was built with
+feature-SAC's field of that name does (:data:`~lamp_agents.common.settings.FINETUNE_CRITICS`,
+:func:`start_critic`): the value head ``policy.value_net`` is re-initialised every way (the
+pretraining's values are of another reward), and the value body
+(``policy.mlp_extractor.value_net``, and the value features extractor
+``policy.vf_features_extractor`` when the policy was built with
 ``share_features_extractor=False``) is frozen (``"probe"``, the paper's critic linear probe,
 :func:`linear_probe_critic`), trained from its pretrained weights (``"bodies"``) or
 re-initialised (``"fresh"``). ``None`` keeps the whole value function as pretrained, trainable.
@@ -34,8 +35,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from torch import nn
 
 import lamp_envs
-from lamp_agents.common.settings import check_count
-from lamp_agents.feature_sac.config import FINETUNE_CRITICS
+from lamp_agents.common.settings import check_count, check_finetune_critic
 from lamp_agents.sb3.action_repeat import ActionRepeat
 from lamp_agents.sb3.safe_load import BoxShape, load_ppo, read_model, space_shapes
 from lamp_rewards import LANG_KEY, InstructionWrapper, RewardModel, load_reward_model
@@ -131,14 +131,6 @@ def linear_probe_critic(model: PPO | SAC) -> list[str]:
     for body in bodies:
         body.requires_grad_(False)  # grads stay None, so Adam leaves these weights alone
     return [name for name, p in policy.named_parameters() if id(p) in frozen]
-
-
-def check_finetune_critic(finetune_critic: object) -> None:
-    """A ValueError unless ``finetune_critic`` is one of :data:`FINETUNE_CRITICS`."""
-    if finetune_critic not in FINETUNE_CRITICS:
-        raise ValueError(
-            f"finetune_critic must be one of {FINETUNE_CRITICS}, got {finetune_critic!r}"
-        )
 
 
 def start_critic(model: PPO, finetune_critic: str) -> list[str]:
@@ -251,8 +243,6 @@ def finetune(
 
 
 __all__ = [
-    "FINETUNE_CRITICS",
-    "check_finetune_critic",
     "check_spaces",
     "checkpoint_spaces",
     "finetune",

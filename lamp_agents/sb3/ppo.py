@@ -20,12 +20,13 @@ from stable_baselines3.common.vec_env import VecEnv
 import lamp_envs
 from lamp_agents.common.devices import check_device
 from lamp_agents.common.runs import EVAL_EVERY, RunResult, check_pretrained, open_run, run_record
-from lamp_agents.common.settings import SideBySideEvaluation, check_finite, check_positive
-from lamp_agents.sb3.finetune import (
+from lamp_agents.common.settings import (
+    SideBySideEvaluation,
     check_finetune_critic,
-    load_for_finetuning,
-    make_instructed_venv,
+    check_finite,
+    check_positive,
 )
+from lamp_agents.sb3.finetune import load_for_finetuning, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
 from lamp_agents.sb3.runs import MODEL_FILE, learn
