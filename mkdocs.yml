@@ -17,6 +17,7 @@ hooks:
 exclude_docs: |
   hooks.py
   results/*/final_success.md
+  results/*/*/final_success.md
 markdown_extensions:
   - admonition
   - pymdownx.details
