@@ -156,6 +156,15 @@ class OpenRun:
         return RunResult(self.logdir, env_steps, last_eval, agent)
 
 
+def check_task(env_id: str) -> None:
+    """A ValueError unless ``env_id`` is one of the downstream tasks a run trains on."""
+    import lamp_envs
+
+    if env_id not in lamp_envs.TASK_ENV_IDS:
+        tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
+        raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
+
+
 def check_pretrained(pretrained: str | Path, agent: str) -> dict[str, Any]:
     """The record of a finished pretraining of ``agent`` in the logdir ``pretrained``, or a
     clear error (a file, another agent's run, an unfinished or a task run)."""
@@ -248,6 +257,7 @@ __all__ = [
     "OtherRun",
     "RunResult",
     "check_pretrained",
+    "check_task",
     "check_same",
     "evaluation_at",
     "open_run",

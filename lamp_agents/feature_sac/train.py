@@ -31,6 +31,7 @@ from lamp_agents.common.runs import (
     EVAL_EVERY,
     RunResult,
     check_pretrained,
+    check_task,
     open_run,
     read_record,
     run_record,
@@ -161,12 +162,6 @@ def _record(kind: str, config: FeatureSACConfig, **settings: Any) -> dict[str, A
     return run_record(AGENT, kind, config, PRESETS, **settings)
 
 
-def _check_task(env_id: str) -> None:
-    if env_id not in lamp_envs.TASK_ENV_IDS:
-        tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
-        raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
-
-
 def train_from_scratch(
     env_id: str,
     logdir: str | Path,
@@ -183,7 +178,7 @@ def train_from_scratch(
 ) -> RunResult:
     """SAC with every part trained (actor, both critics, temperature) on ``env_id``; the
     instruction is embedded by ``reward_model``'s text encoder."""
-    _check_task(env_id)
+    check_task(env_id)
     config = get_config() if config is None else config
     check_device(device)
     record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
@@ -329,7 +324,7 @@ def finetune(
     config fields (the networks' sizes stay the checkpoint's). The instruction is embedded by
     the pretraining's language model.
     """
-    _check_task(env_id)
+    check_task(env_id)
     check_pretrained(pretrained, AGENT)
     pretrained = Path(pretrained)
     saved = read_run(pretrained)

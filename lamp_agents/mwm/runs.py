@@ -25,6 +25,7 @@ from lamp_agents.common.runs import (
     OpenRun,
     RunResult,
     check_pretrained,
+    check_task,
     open_run,
     read_record,
     run_record,
@@ -97,12 +98,6 @@ def _record(kind: str, config: MWMConfig, **settings: Any) -> dict[str, Any]:
     return run_record(AGENT, kind, config, PRESETS, **settings)
 
 
-def _check_task(env_id: str) -> None:
-    if env_id not in lamp_envs.TASK_ENV_IDS:
-        tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
-        raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
-
-
 def pretrain(
     env_id: str,
     logdir: str | Path,
@@ -154,7 +149,7 @@ def train_from_scratch(
 ) -> RunResult:
     """Every part trained on ``env_id``'s task reward, the critic included (the paper's scratch
     baseline), conditioned on the task's first instruction (embedded by ``reward_model``)."""
-    _check_task(env_id)
+    check_task(env_id)
     config = get_config() if config is None else config
     check_device(device)
     instruction = lamp_envs.instructions(env_id)[0]
@@ -210,7 +205,7 @@ def finetune(
     Everything is finetuned but the critic, which is linear-probed; exploration is off. The
     config is the pretraining's; ``overrides`` change fields such as the schedule (the
     networks' sizes stay the checkpoint's)."""
-    _check_task(env_id)
+    check_task(env_id)
     saved = check_pretrained(pretrained, AGENT)
     state = read_checkpoint(Path(pretrained) / CHECKPOINT)
     config = replace(checkpoint_config(state), **overrides)

@@ -19,7 +19,14 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
 from lamp_agents.common.devices import check_device
-from lamp_agents.common.runs import EVAL_EVERY, RunResult, check_pretrained, open_run, run_record
+from lamp_agents.common.runs import (
+    EVAL_EVERY,
+    RunResult,
+    check_pretrained,
+    check_task,
+    open_run,
+    run_record,
+)
 from lamp_agents.common.settings import (
     SideBySideEvaluation,
     check_finetune_critic,
@@ -119,12 +126,6 @@ def _new_agent(config: PPOConfig, venv: VecEnv, seed: int, device: str) -> PPO:
     )  # fmt: skip
 
 
-def _check_task(env_id: str) -> None:
-    if env_id not in lamp_envs.TASK_ENV_IDS:
-        tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
-        raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
-
-
 def _record(kind: str, config: PPOConfig, **settings: Any) -> dict[str, Any]:
     return run_record(AGENT, kind, config, PRESETS, **settings)
 
@@ -145,7 +146,7 @@ def train_from_scratch(
 ) -> RunResult:
     """Every part trained on ``env_id``'s shaped reward, conditioned on the task's first
     instruction (embedded by ``reward_model``)."""
-    _check_task(env_id)
+    check_task(env_id)
     config = get_config() if config is None else config
     check_device(device)
     record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
@@ -230,7 +231,7 @@ def finetune(
     :func:`~lamp_agents.sb3.finetune.start_critic`), conditioned on one instruction (the task's
     first, or the one given) embedded by the pretraining's language model; ``overrides``
     replace config fields."""
-    _check_task(env_id)
+    check_task(env_id)
     if tune_instruction:
         raise ValueError("tune_instruction is not built for the PPO agent: give --instruction")
     saved = read_run(pretrained)
