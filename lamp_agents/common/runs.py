@@ -21,14 +21,16 @@ from __future__ import annotations
 import csv
 import json
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from lamp_agents.common.devices import check_device
 from lamp_agents.common.files import append_rows, replacing, write_rows
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
+from lamp_envs.seeds import check_run_seed
 
 SCHEMA = "lamp-run/2"
 CONFIG_FILE = "config.json"
@@ -64,7 +66,8 @@ def run_record(
 ) -> dict[str, Any]:  # fmt: skip
     """A run's ``config.json``: the agent, the kind of run, the preset and the whole config, the
     budget, the seed, the device, the package version, and the run's own ``settings`` (reward
-    model, prompt style, instruction, pretraining logdir)."""
+    model, prompt style, instruction, pretraining logdir). A bad budget, seed or device (one this
+    machine lacks) is refused here, before any logdir is made."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     for name, value in (("steps", steps), ("eval_every", eval_every)):
@@ -73,7 +76,8 @@ def run_record(
     return {
         "schema": SCHEMA, "agent": agent, "kind": kind, "env_id": env_id,
         "preset": preset_name(config, presets), "steps": steps, "eval_every": eval_every,
-        "seed": seed, **settings, "device": device, "version": package_version(),
+        "seed": check_run_seed(seed), **settings, "device": check_device(device),
+        "version": package_version(),
         "config": json.loads(json.dumps(asdict(config))),
     }  # fmt: skip
 
@@ -108,7 +112,11 @@ def check_same(logdir: Path, saved: Mapping[str, Any], given: Mapping[str, Any])
             "cannot be resumed: give this run another --logdir"
         )
     ours, theirs = _flat(given), _flat(saved)
-    differ = [f"{k}: saved {theirs.get(k)!r}, given {ours.get(k)!r}"
+
+    def saved_as(key: str) -> str:  # a field this lamp has and the saved run's lamp had not
+        return f"saved {theirs[key]!r}" if key in theirs else "not saved (an older lamp's run)"
+
+    differ = [f"{k}: {saved_as(k)}, given {ours.get(k)!r}"
               for k in sorted(set(ours) | set(theirs)) if ours.get(k) != theirs.get(k)]  # fmt: skip
     if differ:
         raise OtherRun(
@@ -206,6 +214,15 @@ def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
         yield OpenRun(logdir, saved, resumed=True, done=read_done(logdir))
 
 
+def run_once(
+    logdir: str | Path, record: dict[str, Any], start: Callable[[OpenRun], RunResult]
+) -> RunResult:
+    """Every agent's run, started or resumed by ``start`` in the held ``logdir``
+    (:func:`open_run`); a run that had finished is reported without calling it."""
+    with open_run(logdir, record) as run:
+        return run.finished() if run.done is not None else start(run)
+
+
 class CurveLog:
     """The one writer of ``curve.csv``: one row per evaluation. Opening it to resume at
     ``resume_step`` drops the rows of evaluations past it (made after the checkpoint a killed
@@ -266,5 +283,6 @@ __all__ = [
     "read_curve",
     "read_done",
     "read_record",
+    "run_once",
     "run_record",
 ]

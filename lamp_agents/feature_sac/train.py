@@ -29,11 +29,12 @@ import lamp_envs
 from lamp_agents.common.devices import check_device
 from lamp_agents.common.runs import (
     EVAL_EVERY,
+    OpenRun,
     RunResult,
     check_pretrained,
     check_task,
-    open_run,
     read_record,
+    run_once,
     run_record,
 )
 from lamp_agents.feature_sac.config import PRESETS, FeatureSACConfig, get_config
@@ -48,7 +49,7 @@ from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_agents.sb3.runs import MODEL_FILE, learn
 from lamp_agents.sb3.safe_load import load_into, read_model
-from lamp_envs.seeds import EVAL_SEED_BASE, check_run_seed
+from lamp_envs.seeds import EVAL_SEED_BASE
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 AGENT = "feature-sac"
@@ -180,19 +181,19 @@ def train_from_scratch(
     instruction is embedded by ``reward_model``'s text encoder."""
     check_task(env_id)
     config = get_config() if config is None else config
-    check_device(device)
     record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, reward_model=reward_model,
+                     seed=seed, device=device, reward_model=reward_model,
                      reward_checkpoint=reward_checkpoint)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         models = Models(config, reward_model, reward_checkpoint, device)
         venv = make_task_venv(env_id, config, models, seed)
         eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs)
         agent = new_agent(config, venv, seed, device)
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
                      config.action_repeat, progress, report)  # fmt: skip
+
+    return run_once(logdir, record, start)
 
 
 def pretrain(
@@ -218,13 +219,11 @@ def pretrain(
             f"feature-SAC pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}"
         )
     config = get_config() if config is None else config
-    check_device(device)
     record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, prompt_style=prompt_style,
+                     seed=seed, device=device, prompt_style=prompt_style,
                      reward_model=reward_model, reward_checkpoint=reward_checkpoint)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         models = Models(config, reward_model, reward_checkpoint, device)
         venv = make_pretrain_venv(config, models, seed, prompt_style)
         eval_venv = make_pretrain_venv(
@@ -233,6 +232,8 @@ def pretrain(
         agent = new_agent(config, venv, seed, device)
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
                      config.action_repeat, progress, report)  # fmt: skip
+
+    return run_once(logdir, record, start)
 
 
 def choose_instruction(
@@ -330,7 +331,6 @@ def finetune(
     saved = read_run(pretrained)
     model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
     config = replace(saved["config"], **overrides)
-    check_device(device)
     earlier = read_record(logdir) if Path(logdir).is_dir() else None
     models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
     agent = None
@@ -342,12 +342,11 @@ def finetune(
         instruction, _ = choose_instruction(agent, env_id, config, models, tune_instruction, seed)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
     record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, pretrained=str(pretrained),
+                     seed=seed, device=device, pretrained=str(pretrained),
                      instruction=instruction, tune_instruction=tune_instruction,
                      **models.settings)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
         agent = load_into(new_agent(config, venv, seed, device), model_file)
         start_finetuning(agent, config.finetune_critic, config.critic_warmup)
@@ -357,6 +356,8 @@ def finetune(
         )
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
                      config.action_repeat, progress, report)  # fmt: skip
+
+    return run_once(logdir, record, start)
 
 
 def with_novelty(config: FeatureSACConfig, alpha: float, novelty: str) -> FeatureSACConfig:

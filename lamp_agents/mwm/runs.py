@@ -26,8 +26,8 @@ from lamp_agents.common.runs import (
     RunResult,
     check_pretrained,
     check_task,
-    open_run,
     read_record,
+    run_once,
     run_record,
 )
 from lamp_agents.mwm.agent import MWMAgent
@@ -36,7 +36,6 @@ from lamp_agents.mwm.config import DEFAULT_PRESET, PRESETS, MWMConfig, get_confi
 from lamp_agents.mwm.envs import make_env, make_eval_envs
 from lamp_agents.mwm.replay import Replay, VLMRelabeler
 from lamp_agents.mwm.train import CHECKPOINT, evaluate, train, update
-from lamp_envs.seeds import check_run_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel, load_reward_model
 
 AGENT = "mwm"
@@ -116,13 +115,11 @@ def pretrain(
     """Language-conditioned pretraining on ``env_id`` (any lamp env; the paper's is
     ``LampPretrain-v0``) with VLM-relabelled episodes (see the module docs)."""
     config = get_config() if config is None else config
-    check_device(device)
     record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, prompt_style=prompt_style,
+                     seed=seed, device=device, prompt_style=prompt_style,
                      reward_model=reward_model, reward_checkpoint=reward_checkpoint)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         torch.manual_seed(seed)
         model = load_reward_model(reward_model, reward_checkpoint, device=device)
         env = make_env(env_id, model, config, prompt_style)
@@ -131,6 +128,8 @@ def pretrain(
         replay = Replay(run.logdir / "replay", config.replay_capacity, seed=seed,
                         relabel=VLMRelabeler(model))  # fmt: skip
         return _run(run, agent, env, eval_envs, replay, steps, progress, report)
+
+    return run_once(logdir, record, start)
 
 
 def train_from_scratch(
@@ -151,14 +150,12 @@ def train_from_scratch(
     baseline), conditioned on the task's first instruction (embedded by ``reward_model``)."""
     check_task(env_id)
     config = get_config() if config is None else config
-    check_device(device)
     instruction = lamp_envs.instructions(env_id)[0]
     record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, instruction=instruction,
+                     seed=seed, device=device, instruction=instruction,
                      reward_model=reward_model, reward_checkpoint=reward_checkpoint)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         torch.manual_seed(seed)
         model = load_reward_model(reward_model, reward_checkpoint, device=device)
         env = make_env(env_id, model, config, instruction=instruction)
@@ -167,6 +164,8 @@ def train_from_scratch(
         agent.start_task_training()
         replay = Replay(run.logdir / "replay", config.replay_capacity, seed=seed)
         return _run(run, agent, env, eval_envs, replay, steps, progress, report)
+
+    return run_once(logdir, record, start)
 
 
 def choose_instruction(
@@ -226,17 +225,18 @@ def finetune(
         instruction, _ = choose_instruction(agent, env_id, model, tune_instruction, seed)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
     record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, pretrained=str(pretrained),
+                     seed=seed, device=device, pretrained=str(pretrained),
                      instruction=instruction, tune_instruction=tune_instruction,
                      **settings)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         torch.manual_seed(seed)
         env = make_env(env_id, model, config, instruction=instruction)
         eval_envs = make_eval_envs(env_id, model, config, instruction=instruction)
         replay = Replay(run.logdir / "replay", config.replay_capacity, seed=seed)
         return _run(run, agent, env, eval_envs, replay, steps, progress, report)
+
+    return run_once(logdir, record, start)
 
 
 def with_novelty(config: MWMConfig, alpha: float, novelty: str) -> MWMConfig:

@@ -18,13 +18,13 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 
 import lamp_envs
-from lamp_agents.common.devices import check_device
 from lamp_agents.common.runs import (
     EVAL_EVERY,
+    OpenRun,
     RunResult,
     check_pretrained,
     check_task,
-    open_run,
+    run_once,
     run_record,
 )
 from lamp_agents.common.settings import (
@@ -37,7 +37,7 @@ from lamp_agents.sb3.finetune import load_for_finetuning, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.mix import make_pretrain_venv
 from lamp_agents.sb3.runs import MODEL_FILE, learn
-from lamp_envs.seeds import EVAL_SEED_BASE, check_run_seed
+from lamp_envs.seeds import EVAL_SEED_BASE
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 AGENT = "ppo"
@@ -148,18 +148,18 @@ def train_from_scratch(
     instruction (embedded by ``reward_model``)."""
     check_task(env_id)
     config = get_config() if config is None else config
-    check_device(device)
     record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, reward_model=reward_model,
+                     seed=seed, device=device, reward_model=reward_model,
                      reward_checkpoint=reward_checkpoint)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         model = load_reward_model(reward_model, reward_checkpoint, device=device)
         eval_venv = _task_venv(env_id, config, model, EVAL_SEED_BASE, config.eval_sub_envs)
         agent = _new_agent(config, _task_venv(env_id, config, model, seed), seed, device)
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
                      progress=progress, report=report)  # fmt: skip
+
+    return run_once(logdir, record, start)
 
 
 def pretrain(
@@ -182,13 +182,11 @@ def pretrain(
     if env_id != lamp_envs.PRETRAIN_ENV_ID:
         raise ValueError(f"PPO pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}")
     config = get_config() if config is None else config
-    check_device(device)
     record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, prompt_style=prompt_style,
+                     seed=seed, device=device, prompt_style=prompt_style,
                      reward_model=reward_model, reward_checkpoint=reward_checkpoint)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         model = load_reward_model(reward_model, reward_checkpoint, device=device)
         env_kwargs = {"max_episode_steps": config.max_episode_steps}
         venv = make_pretrain_venv(
@@ -203,6 +201,8 @@ def pretrain(
         agent = _new_agent(config, venv, seed, device)
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
                      progress=progress, report=report)  # fmt: skip
+
+    return run_once(logdir, record, start)
 
 
 def read_run(logdir: str | Path) -> dict[str, Any]:
@@ -236,16 +236,14 @@ def finetune(
         raise ValueError("tune_instruction is not built for the PPO agent: give --instruction")
     saved = read_run(pretrained)
     config = replace(saved["config"], **overrides)
-    check_device(device)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
     settings = {k: saved[k] for k in ("reward_model", "reward_checkpoint")}
     record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
-                     seed=check_run_seed(seed), device=device, pretrained=str(pretrained),
+                     seed=seed, device=device, pretrained=str(pretrained),
                      instruction=instruction, tune_instruction=tune_instruction,
                      **settings)  # fmt: skip
-    with open_run(logdir, record) as run:
-        if run.done is not None:
-            return run.finished()
+
+    def start(run: OpenRun) -> RunResult:
         model = load_reward_model(*settings.values(), device=device)
         venv = _task_venv(env_id, config, model, seed, instruction=instruction)
         agent = load_for_finetuning(Path(pretrained) / MODEL_FILE, venv, config.finetune_critic,
@@ -255,6 +253,8 @@ def finetune(
                                instruction)  # fmt: skip
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
                      progress=progress, report=report)  # fmt: skip
+
+    return run_once(logdir, record, start)
 
 
 def with_novelty(config: PPOConfig, alpha: float, novelty: str) -> PPOConfig:

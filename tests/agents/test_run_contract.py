@@ -1,26 +1,29 @@
 """The run contract (lamp_agents.common.runs), the same for every agent through the CLI: the
-same files, a killed run resumed where it stopped, a finished one left alone, a logdir with
-other settings refused by name; and pretraining, then finetuning from its logdir."""
+same files, a run killed with SIGKILL resumed where it stopped, a finished one left alone, a
+logdir with other settings refused by name; and pretraining, then finetuning from its logdir."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from lamp_agents.cli import main
 from lamp_agents.common.registry import AGENTS
-from lamp_agents.common.runs import CONFIG_FILE, DONE_FILE, SCHEMA, CurveLog, read_curve
+from lamp_agents.common.runs import CONFIG_FILE, DONE_FILE, SCHEMA, read_curve
+from tests.deadlines import deadline
 
 TASK = "LampReachTarget-v0"
 TINY = ["--preset", "tiny", "--max-episode-steps", "10", "--eval-every", "20", "--no-progress"]
 CHECKPOINTS = {"feature-sac": "model.zip", "mwm": "checkpoint.pt", "ppo": "model.zip"}
 RECORD_KEYS = {"schema", "agent", "kind", "env_id", "preset", "config", "steps", "eval_every",
                "seed", "device", "version", "reward_model", "reward_checkpoint"}  # fmt: skip
-
-
-class Killed(BaseException):
-    """What the first attempt dies of (a BaseException: nothing catches it on the way)."""
 
 
 def refused(argv: list[str], capsys: pytest.CaptureFixture) -> str:
@@ -40,37 +43,43 @@ def test_every_agent_is_registered_for_every_command() -> None:
             assert callable(getattr(api, name)), (entry.name, name)
 
 
+def sigkill_after_first_evaluation(argv: list[str], logdir: Path, checkpoint: str) -> None:
+    """Run ``lamp`` with ``argv`` in a process of its own and SIGKILL it once its first
+    evaluation and checkpoint are on disk, whatever it is writing at that moment."""
+    command = [sys.executable, "-m", "lamp_agents.cli", *argv]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    limit = deadline(120)
+    while time.monotonic() < limit and process.poll() is None:
+        if read_curve(logdir) and (logdir / checkpoint).is_file():
+            break
+        time.sleep(0.02)
+    alive = process.poll() is None
+    process.send_signal(signal.SIGKILL)
+    _, err = process.communicate()
+    assert alive, f"the run ended before it could be killed: {err.decode()[-2000:]}"
+
+
 @pytest.mark.parametrize("agent", sorted(CHECKPOINTS))
 def test_a_killed_run_resumes_a_finished_one_is_left_and_others_are_refused(
-    agent, tmp_path, monkeypatch, capsys
+    agent, tmp_path, capsys
 ) -> None:
     logdir = tmp_path / "run"
     argv = ["train", "--agent", agent, "--env", TASK, "--steps", "60", "--logdir", str(logdir),
             *TINY]  # fmt: skip
-    write, evaluations = CurveLog.write, []
-
-    def dying(self, step, scores):  # the second evaluation kills the run, after the first's
-        evaluations.append(step)  # checkpoint
-        if len(evaluations) == 2:
-            raise Killed
-        return write(self, step, scores)
-
-    monkeypatch.setattr(CurveLog, "write", dying)
-    with pytest.raises(Killed):
-        main(argv)
-    monkeypatch.undo()
+    sigkill_after_first_evaluation(argv, logdir, CHECKPOINTS[agent])
     first = read_curve(logdir)
-    assert [int(row["step"]) for row in first] == evaluations[:1] == [20]
-    assert not (logdir / DONE_FILE).exists() and (logdir / CHECKPOINTS[agent]).is_file()
+    assert first and int(first[0]["step"]) == 20
+    assert not (logdir / DONE_FILE).exists()
     capsys.readouterr()
 
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert f"resuming {logdir} (its last evaluation at env step 20)" in out
+    assert f"resuming {logdir} (its last evaluation at env step {first[-1]['step']})" in out
     rows = read_curve(logdir)
     assert rows[0] == first[0]  # kept as it was: the run went on, it did not start again
     steps = [int(row["step"]) for row in rows]
-    assert steps == sorted(set(steps)) and steps[1] == 40 and steps[-1] >= 60
+    assert steps == sorted(set(steps)) and steps[:3] == [20, 40, 60]
     assert {CONFIG_FILE, "curve.csv", DONE_FILE, CHECKPOINTS[agent]} <= {
         p.name for p in logdir.iterdir()
     }
