@@ -242,21 +242,13 @@ def replay_bytes_ratio(episodes: int = 2) -> tuple[float, int]:
     """Replay bytes per stored transition / raw bytes of one observation (real episodes)."""
     import gymnasium as gym
 
-    from lamp_agents.mwm.replay import EpisodeRecorder, Replay
+    from lamp_agents.mwm.replay import Replay, random_episodes
     from lamp_rewards import InstructionWrapper, load_reward_model
 
     env = InstructionWrapper(gym.make("lamp_envs:LampPretrain-v0"), load_reward_model())
-    replay, recorder = Replay(None), EpisodeRecorder()
-    raw = 0
-    for seed in range(episodes):
-        obs, info = env.reset(seed=seed)
-        raw = sum(np.asarray(v).nbytes for v in obs.values())
-        recorder.reset(obs, info)
-        episode = None
-        while episode is None:
-            action = env.action_space.sample()
-            obs, reward, terminated, truncated, info = env.step(action)
-            episode = recorder.step(action, obs, reward, terminated, truncated, info)
+    raw = sum(np.asarray(v).nbytes for v in env.reset(seed=0)[0].values())
+    replay = Replay(None)
+    for episode in random_episodes(env, range(episodes)):
         replay.add(episode)
     env.close()
     return replay.bytes_per_step() / raw, raw

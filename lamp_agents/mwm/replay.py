@@ -25,7 +25,7 @@ from __future__ import annotations
 import os
 import re
 import zipfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -121,6 +121,21 @@ class EpisodeRecorder:
         if self._instruction is not None:
             episode[INSTRUCTION] = self._instruction
         return episode
+
+
+def random_episodes(env: Any, seeds: Sequence[int]) -> Iterator[dict[str, Any]]:
+    """One episode of uniformly random actions per layout seed, as :class:`EpisodeRecorder`
+    stores it (a replay's contents for tests and benchmarks, without an agent)."""
+    recorder = EpisodeRecorder()
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        recorder.reset(obs, info)
+        episode = None
+        while episode is None:
+            action = env.action_space.sample()
+            obs, reward, terminated, truncated, info = env.step(action)
+            episode = recorder.step(action, obs, reward, terminated, truncated, info)
+        yield episode
 
 
 def _layout(episode: Mapping[str, Any], constant_keys: Sequence[str]) -> dict[str, tuple]:

@@ -127,7 +127,7 @@ def stored_episodes():
     import gymnasium as gym
 
     import lamp_envs
-    from lamp_agents.mwm.replay import EpisodeRecorder, Replay
+    from lamp_agents.mwm.replay import Replay, random_episodes
     from lamp_rewards import InstructionWrapper
 
     env_id = "LampReachTarget-v0"
@@ -135,15 +135,8 @@ def stored_episodes():
         gym.make(env_id, image_size=FEATURES.image_size, max_episode_steps=12),
         load_reward_model("builtin"), instruction=lamp_envs.instructions(env_id)[0],
     )  # fmt: skip
-    replay, recorder = Replay(None, seed=0), EpisodeRecorder()
-    for seed in range(3):
-        obs, info = env.reset(seed=seed)
-        recorder.reset(obs, info)
-        episode = None
-        while episode is None:
-            action = env.action_space.sample()
-            obs, reward, terminated, truncated, info = env.step(action)
-            episode = recorder.step(action, obs, reward, terminated, truncated, info)
+    replay = Replay(None, seed=0)
+    for episode in random_episodes(env, range(3)):
         replay.add(episode)
     spaces = (env.observation_space, env.action_space)
     env.close()
