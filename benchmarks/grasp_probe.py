@@ -23,13 +23,16 @@ import lamp_envs
 from lamp_rewards import load_reward_model
 from lamp_rewards.models.builtin import FrameEncoder
 
+NEAR = 0.08  # metres between the item and the tip, across the table, for the offset probe
+
 
 def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str, np.ndarray]:
     env = gym.make(env_id)
     task = env.unwrapped.task
     item = task.item if hasattr(task, "item") else task.block  # the body to grasp
     rng = np.random.default_rng(0)
-    rows: dict[str, list] = {k: [] for k in ("front", "wrist", "state", "grip", "grasped", "lift")}
+    keys = ("front", "wrist", "state", "grip", "tip", "grasped", "lift")
+    rows: dict[str, list] = {k: [] for k in keys}
     for layout in range(layouts):
         obs, _ = env.reset(seed=layout)
         rest = task.sim.position(item)[2]
@@ -45,6 +48,7 @@ def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str
                 rows["state"].append(obs["state"])
                 position = task.sim.position(item)
                 rows["grip"].append(position)
+                rows["tip"].append(task.robot.tip_position())
                 rows["grasped"].append(float(task.grasped(item)))
                 rows["lift"].append(position[2] - rest)
     env.close()
@@ -64,6 +68,16 @@ def ridge(x: np.ndarray, y: np.ndarray, n_fit: int) -> tuple[np.ndarray, np.ndar
         if error < best_error:
             best, best_error = (a @ w, x[n_fit:] @ w), error
     return best
+
+
+def spatial_softmax(maps: torch.Tensor) -> np.ndarray:
+    """``[N, C, H, W]`` -> ``[N, 2C]``: each channel's softmax-weighted mean (x, y) in [-1, 1]."""
+    n, c, h, w = maps.shape
+    weights = torch.softmax(maps.flatten(2), dim=-1).view(n, c, h, w)
+    ys, xs = torch.linspace(-1, 1, h), torch.linspace(-1, 1, w)
+    x = (weights.sum(2) * xs).sum(-1)
+    y = (weights.sum(3) * ys).sum(-1)
+    return torch.cat([x, y], dim=1).numpy()
 
 
 def balanced_accuracy(said: np.ndarray, truth: np.ndarray) -> float:
@@ -88,6 +102,7 @@ def main() -> None:
     print(f"{args.env}: {len(data['state'])} frames, {n_fit} fit, "
           f"{grasped.mean():.0%} of held-out frames grasped")  # fmt: skip
     model = load_reward_model()
+    torch.manual_seed(0)  # the untrained tower: one fixed random init
     untrained = FrameEncoder().eval()
 
     def tower(frames: np.ndarray) -> np.ndarray:
@@ -103,6 +118,13 @@ def main() -> None:
             pixels = torch.tensor(frames).permute(0, 3, 1, 2).float()
             return model.net.frames.convs(pixels / 127.5 - 1.0).flatten(1).numpy()
 
+    def keypoints(frames: np.ndarray, depth: int) -> np.ndarray:
+        """Spatial softmax of the tower's map after ``depth`` convolutions: each channel's
+        expected (x, y) over the map, weighted by the softmax of its activations."""
+        with torch.no_grad():
+            pixels = torch.tensor(frames).permute(0, 3, 1, 2).float()
+            return spatial_softmax(model.net.frames.convs[: 2 * depth](pixels / 127.5 - 1.0))
+
     front, wrist = tower(data["front"]), tower(data["wrist"])
     inputs = {
         "proprio alone": data["state"],
@@ -114,13 +136,32 @@ def main() -> None:
         "both views' 4x4 conv maps + proprio": np.concatenate(
             [conv_map(data["front"]), conv_map(data["wrist"]), data["state"]], 1
         ),
+        "both views' 16x16 keypoints + proprio": np.concatenate(
+            [keypoints(data["front"], 2), keypoints(data["wrist"], 2), data["state"]], 1
+        ),
+        "both views' 8x8 keypoints + proprio": np.concatenate(
+            [keypoints(data["front"], 3), keypoints(data["wrist"], 3), data["state"]], 1
+        ),
+        "both views + 8x8 keypoints + proprio": np.concatenate(
+            [front, wrist, keypoints(data["front"], 3), keypoints(data["wrist"], 3),
+             data["state"]], 1
+        ),
         "both views, untrained tower + proprio": np.concatenate(
             [untrained_tower(data["front"]), untrained_tower(data["wrist"]), data["state"]], 1
         ),
     }
+    # Where the item sits from the tip across the table, on the frames with the two within
+    # NEAR: the correction a grasp needs, fitted and scored on those frames only.
+    offset = (data["grip"] - data["tip"])[:, :2]
+    near = np.linalg.norm(offset, axis=1) < NEAR
+    near_fit = int(near[:n_fit].sum())
     guess = np.linalg.norm(data["grip"][held] - data["grip"][:n_fit].mean(0), axis=1).mean()
-    print(f"guessing: item xyz {100 * guess:.1f} cm, grasped 0.50 (balanced accuracy)")
-    print(f"{'input':44s} {'item xyz':>12s} {'grasped acc.':>13s} {'lift, grasped':>14s}")
+    near_guess = np.linalg.norm(offset[near][near_fit:] - offset[near][:near_fit].mean(0), axis=1)
+    print(f"guessing: item xyz {100 * guess:.1f} cm, grasped 0.50 (balanced accuracy), "
+          f"item from tip {100 * near_guess.mean():.1f} cm ({near.sum()} frames within "
+          f"{100 * NEAR:.0f} cm, {near_fit} fit)")  # fmt: skip
+    print(f"{'input':44s} {'item xyz':>12s} {'grasped acc.':>13s} {'lift, grasped':>14s} "
+          f"{'item from tip':>14s}")  # fmt: skip
     for name, x in inputs.items():
         grip = ridge(x, data["grip"], n_fit)[1]
         grip_error = np.linalg.norm(grip - data["grip"][held], axis=1).mean()
@@ -130,8 +171,12 @@ def main() -> None:
         accuracy = balanced_accuracy(score > threshold, grasped)
         lift = ridge(x, data["lift"], n_fit)[1]
         lift_error = np.abs(lift - data["lift"][held])[grasped].mean() if grasped.any() else np.nan
-        print(f"{name:44s} {100 * grip_error:9.1f} cm {accuracy:13.2f} {100 * lift_error:11.1f} cm")
+        from_tip = ridge(x[near], offset[near], near_fit)[1]
+        tip_error = np.linalg.norm(from_tip - offset[near][near_fit:], axis=1).mean()
+        print(f"{name:44s} {100 * grip_error:9.1f} cm {accuracy:13.2f} {100 * lift_error:11.1f} cm"
+              f" {100 * tip_error:11.1f} cm")  # fmt: skip
     print("grasped: balanced accuracy (the mean of the accuracy on grasped and on other frames)")
+    print(f"item from tip: the item's xy from the tip, on frames with the two within {NEAR} m")
 
 
 if __name__ == "__main__":
