@@ -18,7 +18,8 @@ and over training, from the run's replay (prefill excluded):
    policy sits there) and their histogram, per quarter of the run's episodes;
 5. **representation**: how much of the reward the run's representations carry, whatever its
    heads learned: a nonlinear probe (:func:`probe_r2`) fitted from each (proprio alone, the
-   frozen MAE's tokens, the world model's latent) to the env reward on the run's last
+   tokens the world model reads: the frozen MAE's, or with ``encoder=builtin`` the frame
+   tower's features, and the world model's latent) to the env reward on the run's last
    ``PROBE_EPISODES`` episodes but the last ``PROBE_HELD_OUT``, scored (R^2) on those, beside
    the reward head's R^2 there. A probe no better on the latent than on proprio says the model
    does not see what the reward depends on.
@@ -51,7 +52,7 @@ SATURATED = 0.95  # |action| above this counts as at the bound
 HISTOGRAM_BINS = 20
 PROBE_EPISODES = 60  # the run's last episodes that the probes see
 PROBE_HELD_OUT = 10  # of those, the last ones score the probes; the ones before fit them
-REPRESENTATIONS = ("proprio", "mae_tokens", "latent")
+REPRESENTATIONS = ("proprio", "tokens", "latent")  # older diagnosis.json files: "mae_tokens"
 PROBE_PENALTIES = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # ridge penalties per sample the probe tries
 PROBE_EVERY = 3  # the probes see every 3rd step of an episode (memory at the paper's size)
 
@@ -182,7 +183,7 @@ def _episode_checks(agent: MWMAgent, episode: dict[str, np.ndarray]) -> dict[str
     real = np.array([reward[t + 1 : t + 1 + horizon].sum() for t in range(starts)])
     return {
         "proprio": data["proprio"][0].cpu().numpy(),
-        "mae_tokens": tokens[0].flatten(1).cpu().numpy(),
+        "tokens": tokens[0].flatten(1).cpu().numpy(),
         "latent": feat.float().cpu().numpy(),
         "reward": reward,
         "predicted_reward": predicted.cpu().numpy().astype(np.float64),

@@ -56,7 +56,7 @@ def test_a_task_run_is_diagnosed_through_the_cli(tmp_path, capsys):
     for key in ("reward_rmse", "reward_std", "own_reward_rmse", "imagined_rmse", "value_to_return"):
         assert np.isfinite(saved[key]), key
     # tiny: three episodes, the last one scores the probes fitted on the two before it
-    assert set(saved["probe_r2"]) == {"reward head", "proprio", "mae_tokens", "latent"}
+    assert set(saved["probe_r2"]) == {"reward head", "proprio", "tokens", "latent"}
     assert all(np.isfinite(r2) and r2 <= 1 for r2 in saved["probe_r2"].values())
     # tiny's prefill is 20 steps: two of the three 12-step episodes hold policy actions
     shares = saved["action_saturation"]
