@@ -143,8 +143,8 @@ def chunked(
     ``fn`` acts on each alone. ``chunk`` 0, or inputs not on a CPU, call ``fn`` once.
 
     Why: on a CPU every tensor over glibc's mmap threshold (at most 32 MiB) is fresh memory from
-    the kernel, and faulting its pages in costs 2-4x the arithmetic of an element-wise op over
-    it; a chunk's temporaries stay small and are recycled. Under autograd each chunk is
+    the kernel, and faulting its pages in costs more than the arithmetic of an element-wise op
+    over it; a chunk's temporaries stay small and are recycled. Under autograd each chunk is
     checkpointed (its activations recomputed in the backward pass, one chunk at a time), so the
     backward's temporaries are chunk-sized too, for the price of one more forward. (A GPU's
     caching allocator recycles memory anyway.)

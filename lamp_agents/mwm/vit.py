@@ -61,8 +61,8 @@ class Attention(nn.Module):
         # [B, N, 3D] -> 3 x [B, heads, N, D / heads]
         q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
         if q.dtype == torch.bfloat16 and q.device.type == "cpu" and q.requires_grad:
-            # the fused CPU kernel's bf16 BACKWARD is ~10x slower than these three ops (its
-            # forward is the fastest, so inference keeps it)
+            # in training, these three ops instead of the fused CPU kernel, whose bf16 backward
+            # is the slow path (its forward is the fast one, so inference keeps it)
             weights = (q @ k.transpose(-1, -2)) * (d // self.heads) ** -0.5
             out = weights.softmax(-1).to(v.dtype) @ v
         else:

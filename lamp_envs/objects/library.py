@@ -30,8 +30,8 @@ class ObjectLibrary:
             raise ValueError(f"{problem}; valid: {', '.join(OBJECT_CLASSES)}")
         if instances_per_class < 1:
             raise ValueError(f"instances_per_class must be >= 1, got {instances_per_class}")
-        # Procedural instances are built when first drawn: a scene shows 3 of the 66, and
-        # building them all took about 2 s of every process that made the env.
+        # Procedural instances are built when first drawn: a scene shows 3 of the 66, so a
+        # process builds only the few its scenes draw.
         self._by_class: dict[str, list[ObjectInstance | Callable[[], ObjectInstance]]] = {
             c: [partial(make_procedural_instance, c, i, seed) for i in range(instances_per_class)]
             for c in sorted(set(names))

@@ -121,8 +121,8 @@ class MiniLM:
     @staticmethod
     @functools.lru_cache(maxsize=4)
     def shared(device: torch.device) -> MiniLM:
-        """One frozen MiniLM per process and device, for every built-in model there (loading
-        it takes about 2 s; each run of a worker would load it again)."""
+        """One frozen MiniLM per process and device, for every built-in model there (so each
+        run of a worker does not load it again)."""
         return MiniLM(device)
 
     def __call__(self, texts: Sequence[str]) -> torch.Tensor:
