@@ -61,6 +61,14 @@ def append_rows(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str, 
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """A CSV file's rows as dicts ([] if the file does not exist)."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def write_rows(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
     """Replace ``path`` by a CSV file of ``rows`` (header first), atomically (:func:`replacing`)."""
     with replacing(path) as tmp, tmp.open("w", newline="") as f:

@@ -18,7 +18,6 @@ refused with an :class:`OtherRun` (a ``ValueError``) naming each setting that di
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -28,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from lamp_agents.common.devices import check_device
-from lamp_agents.common.files import append_rows, replacing, write_rows
+from lamp_agents.common.files import append_rows, read_rows, replacing, write_rows
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
 from lamp_envs.seeds import check_run_seed
 
@@ -249,11 +248,7 @@ class CurveLog:
 
 def read_curve(logdir: str | Path) -> list[dict[str, str]]:
     """The rows of a run's ``curve.csv`` (none where it has none)."""
-    path = Path(logdir) / CURVE_FILE
-    if not path.is_file():
-        return []
-    with path.open(newline="") as file:
-        return list(csv.DictReader(file))
+    return read_rows(Path(logdir) / CURVE_FILE)
 
 
 def evaluation_at(logdir: str | Path, step: int) -> dict[str, float] | None:

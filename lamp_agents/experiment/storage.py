@@ -17,7 +17,6 @@ often it was killed. One driver at a time holds ``.driver.lock``; a new driver w
 
 from __future__ import annotations
 
-import csv
 import fcntl
 import json
 from collections.abc import Callable, Iterator, Sequence
@@ -25,21 +24,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-from lamp_agents.common.files import append_rows, write_rows
+from lamp_agents.common.files import append_rows, read_rows, write_rows
 from lamp_agents.common.locks import DONE_FILE, DRIVER_LOCK, RESULTS_FILE, lock
 
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
 CONFIG_FILE = "config.json"
 WORKER_LOCK, RECORD_LOCK = ".workers.lock", ".record.lock"
-
-
-def read_rows(path: Path) -> list[dict[str, str]]:
-    """A CSV file's rows as dicts ([] if the file does not exist)."""
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
 
 
 def row_key(row: dict[str, str]) -> tuple[str, str, int]:

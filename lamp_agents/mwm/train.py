@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from lamp_agents.common.files import append_rows, write_rows
+from lamp_agents.common.files import append_rows, read_rows, write_rows
 from lamp_agents.common.runs import CurveLog, evaluation_at
 from lamp_agents.common.video import save_gif
 from lamp_agents.mwm.agent import MWMAgent, PolicyState
@@ -72,11 +72,7 @@ class MetricsLog:
                 self.writer.add_scalar(f"{kind}/{key}", value, step)
 
     def _rewrite_header(self) -> None:
-        rows = []
-        if self.path.exists():
-            with self.path.open() as f:
-                rows = list(csv.DictReader(f))
-        write_rows(self.path, self.columns, rows)
+        write_rows(self.path, self.columns, read_rows(self.path))
 
 
 def evaluate(
