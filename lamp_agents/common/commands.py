@@ -40,15 +40,23 @@ def _common(args: argparse.Namespace) -> dict[str, Any]:
             "progress": not args.no_progress}  # fmt: skip
 
 
-def _announce(logdir: str) -> None:
-    """Say so where this command resumes an earlier attempt."""
-    if read_record(logdir) is not None and read_done(logdir) is None:
-        rows = read_curve(logdir)
-        last = f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation"
+def _announce(logdir: str, steps: int) -> None:
+    """Say so where this command resumes an earlier attempt, or goes on with a finished one to
+    a larger budget."""
+    saved = read_record(logdir)
+    if saved is None:
+        return
+    rows = read_curve(logdir)
+    last = f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation"
+    if read_done(logdir) is None:
         print(f"resuming {logdir} ({last})", flush=True)
+    elif isinstance(saved.get("steps"), int) and steps > saved["steps"]:
+        print(f"extending {logdir} from {saved['steps']} to {steps} env steps ({last})",
+              flush=True)  # fmt: skip
 
 
-def _report(result: RunResult, before: bool) -> int:
+def _report(result: RunResult) -> int:
+    before = result.agent is None  # reported by the run contract without running
     what = "had finished before: nothing to do" if before else "finished"
     print(f"{result.logdir}: {what} ({result.env_steps} env steps)")
     if result.last_eval:
@@ -56,29 +64,25 @@ def _report(result: RunResult, before: bool) -> int:
     return 0
 
 
-def _finished(args: argparse.Namespace) -> bool:
-    return read_done(args.logdir) is not None
-
-
 def train(args: argparse.Namespace) -> int:
-    api, before = get_agent(args.agent).api(), _finished(args)
-    _announce(args.logdir)
+    api = get_agent(args.agent).api()
+    _announce(args.logdir, args.steps)
     result = api.train_from_scratch(
         args.env, args.logdir, args.steps, config(args), reward_model=args.reward_model,
         reward_checkpoint=args.reward_checkpoint, **_common(args),
     )  # fmt: skip
-    return _report(result, before)
+    return _report(result)
 
 
 def pretrain(args: argparse.Namespace) -> int:
-    api, before = get_agent(args.agent).api(), _finished(args)
-    _announce(args.logdir)
+    api = get_agent(args.agent).api()
+    _announce(args.logdir, args.steps)
     result = api.pretrain(
         args.env, args.logdir, args.steps, config(args), prompt_style=args.prompt_style,
         reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
         **_common(args),
     )  # fmt: skip
-    return _report(result, before)
+    return _report(result)
 
 
 def _check_language_model(args: argparse.Namespace) -> None:
@@ -100,13 +104,13 @@ def finetune(args: argparse.Namespace) -> int:
     if args.preset is not None:
         raise ValueError("finetuning takes the pretraining's config: use --set, not --preset")
     _check_language_model(args)
-    api, before = get_agent(args.agent).api(), _finished(args)
-    _announce(args.logdir)
+    api = get_agent(args.agent).api()
+    _announce(args.logdir, args.steps)
     result = api.finetune(
         args.env, args.logdir, args.steps, args.checkpoint, instruction=args.instruction,
         tune_instruction=args.tune_instruction, **_common(args), **overrides(args),
     )  # fmt: skip
-    return _report(result, before)
+    return _report(result)
 
 
 __all__ = ["config", "finetune", "overrides", "pretrain", "train"]

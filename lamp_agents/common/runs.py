@@ -13,7 +13,9 @@ A run's logdir holds::
 Re-running the command that made a logdir does nothing where ``done.json`` is there, and
 otherwise resumes from the checkpoint (a killed run); the same logdir with other settings is
 refused with an :class:`OtherRun` (a ``ValueError``) naming each setting that differs
-(:func:`open_run`). Only the device and the package version may change between attempts.
+(:func:`open_run`). Only the device and the package version may change between attempts, and
+the budget may grow: the same command with a larger ``--steps`` goes on from the run's last
+checkpoint to the new budget, finished or not (:func:`extend`).
 """
 
 from __future__ import annotations
@@ -197,6 +199,7 @@ def check_pretrained(pretrained: str | Path, agent: str) -> dict[str, Any]:
 def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
     """Hold ``logdir`` (one process at a time), then: a new run's record is written; an earlier
     attempt with the same settings is resumed (``resumed``) or, ended, reported (``done``);
+    one with the same settings and a smaller budget is extended to this one's (:func:`extend`);
     one with other settings is refused by name (:func:`check_same`), as are files of no run,
     with an :class:`OtherRun`."""
     with hold_logdir(logdir) as logdir:
@@ -209,8 +212,27 @@ def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
                 tmp.write_text(json.dumps(record, indent=2))
             yield OpenRun(logdir, record, resumed=False, done=None)
             return
+        if _grows_budget(saved, record):
+            saved = extend(logdir, saved, record["steps"])
         check_same(logdir, saved, record)
         yield OpenRun(logdir, saved, resumed=True, done=read_done(logdir))
+
+
+def _grows_budget(saved: Mapping[str, Any], given: Mapping[str, Any]) -> bool:
+    """Whether ``given`` is the saved run with a larger budget and nothing else changed."""
+    if not isinstance(saved.get("steps"), int) or given["steps"] <= saved["steps"]:
+        return False
+    return _flat(saved | {"steps": given["steps"]}) == _flat(given)
+
+
+def extend(logdir: Path, saved: Mapping[str, Any], steps: int) -> dict[str, Any]:
+    """The saved run's record with its budget raised to ``steps``, written to ``config.json``,
+    and its ``done.json`` removed, so that the run goes on from its last checkpoint."""
+    (logdir / DONE_FILE).unlink(missing_ok=True)  # first: a kill between the two grows it again
+    grown = dict(saved) | {"steps": steps}
+    with replacing(logdir / CONFIG_FILE) as tmp:
+        tmp.write_text(json.dumps(grown, indent=2))
+    return grown
 
 
 def run_once(

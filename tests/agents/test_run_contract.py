@@ -107,6 +107,34 @@ def test_a_killed_run_resumes_a_finished_one_is_left_and_others_are_refused(
 
 
 @pytest.mark.parametrize("agent", sorted(CHECKPOINTS))
+def test_a_larger_budget_goes_on_from_the_finished_runs_last_checkpoint(
+    agent, tmp_path, capsys
+) -> None:
+    logdir = tmp_path / "run"
+    argv = ["train", "--agent", agent, "--env", TASK, "--logdir", str(logdir), *TINY]
+    assert main([*argv, "--steps", "40"]) == 0
+    first = read_curve(logdir)
+    ended = int(first[-1]["step"])  # 40, or PPO's first whole rollout past it
+    assert [int(row["step"]) for row in first][:2] == [20, 40] and ended < 80
+    capsys.readouterr()
+
+    assert main([*argv, "--steps", "80"]) == 0
+    out = capsys.readouterr().out
+    assert f"extending {logdir} from 40 to 80 env steps (its last evaluation at env step " \
+           f"{ended})" in out  # fmt: skip
+    rows = read_curve(logdir)
+    assert rows[: len(first)] == first  # the first steps were not run again
+    steps = [int(row["step"]) for row in rows]
+    assert steps == sorted(set(steps)) and 60 in steps and steps[-1] >= 80
+    assert f"finished ({steps[-1]} env steps)" in out
+    assert json.loads((logdir / CONFIG_FILE).read_text())["steps"] == 80
+    assert json.loads((logdir / DONE_FILE).read_text())["env_steps"] == steps[-1]
+
+    err = refused([*argv, "--steps", "60"], capsys)  # a smaller budget is another run
+    assert "steps: saved 80, given 60" in err
+
+
+@pytest.mark.parametrize("agent", sorted(CHECKPOINTS))
 def test_finetune_takes_the_pretrainings_logdir(agent, tmp_path, capsys) -> None:
     pre, fin = tmp_path / "pre", tmp_path / "fin"
     steps = ["--steps", "20", *TINY]
