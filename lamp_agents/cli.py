@@ -199,8 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
         "intervals, probabilities of improvement) and the figures; finished runs in LOGDIR "
         "are skipped, so re-running a killed experiment resumes it.",
         epilog="experiment presets (step budgets): tiny (tests), quick (the main job: scratch, "
-        "p2e, lamp on LampReachTarget-v0), small (2 tasks x 3 seeds x 4 arms), table (scratch "
-        "on all 8 tasks x 3 seeds), paper (8 tasks, paper budgets, a GPU). " + AGENT_PRESETS,
+        "p2e, lamp on LampReachTarget-v0), small (2 tasks x 3 seeds x 4 arms), grasp "
+        "(LampPickUpCup-v0 x 3 seeds x 4 arms), table (scratch on all 8 tasks x 3 seeds), "
+        "paper (8 tasks, paper budgets, a GPU). " + AGENT_PRESETS,
     )
     exp.add_argument(
         "--preset",

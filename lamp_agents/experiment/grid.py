@@ -94,6 +94,13 @@ PRESETS: dict[str, ExperimentConfig] = {
         name="small", pretrain_steps=3_000, finetune_steps=8_000, eval_every=2_000,
         tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
     ),
+    # The paper's ablation task, where the agent learns the grasp from scratch in about 20k steps:
+    # 9 pretrainings and 12 finetunings, sized for 2 workers in under 3 hours
+    # (docs/results/grasp_experiment.md).
+    "grasp": ExperimentConfig(
+        name="grasp", pretrain_steps=3_000, finetune_steps=20_000, eval_every=5_000,
+        tasks=("LampPickUpCup-v0",), seeds=(0, 1, 2),
+    ),
     # The eight-task table (docs/results/feature_sac_table.md): feature-SAC from scratch on all
     # eight tasks, three seeds.
     "table": ExperimentConfig(

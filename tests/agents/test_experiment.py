@@ -345,6 +345,14 @@ def test_quick_preset_is_the_default():
     assert quick.eval_episodes >= 20
 
 
+def test_the_grasp_preset_is_four_arms_on_the_cup_with_three_seeds():
+    grasp = get_preset("grasp")
+    grid = make_grid(grasp.arms, grasp.tasks, grasp.seeds)
+    assert {run.task for run in grid} == {"LampPickUpCup-v0"}
+    pretrainings = {run.pretraining for run in grid if run.pretraining is not None}
+    assert (len(grid), len(pretrainings)) == (12, 9)  # as the preset's docs page says
+
+
 def test_help_lists_the_subcommands(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
