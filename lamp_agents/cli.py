@@ -23,6 +23,7 @@ from lamp_agents.common.arguments import (
     positive_int,
     prompt_style,
     run_seed,
+    unit_interval,
 )
 from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
 from lamp_agents.common.registry import AGENTS, DEFAULT_AGENT
@@ -228,6 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument(
         "--reward-models", nargs="+", default=["builtin"],
         help="Figure 7: e.g. builtin r3m clip-zest video",
+    )  # fmt: skip
+    exp.add_argument(
+        "--alphas", nargs="+", type=unit_interval, default=[], metavar="ALPHA",
+        help="the lamp arm's novelty weights, e.g. 0.5 0.9 (p2e is alpha 1, vlm alpha 0)",
     )  # fmt: skip
     exp.add_argument(
         "--reward-checkpoint", nargs="+", default=[], metavar="NAME=PATH",

@@ -48,6 +48,17 @@ def prompt_style(text: str) -> int:
     return value
 
 
+def unit_interval(text: str) -> float:
+    """argparse type: a number in [0, 1] (a weight such as LAMP's alpha)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {value:g}")
+    return value
+
+
 def device_name(text: str) -> str:
     """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
     from lamp_agents.common.devices import check_device
@@ -58,4 +69,6 @@ def device_name(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-__all__ = ["device_name", "non_negative_int", "positive_int", "prompt_style", "run_seed"]
+__all__ = [
+    "device_name", "non_negative_int", "positive_int", "prompt_style", "run_seed", "unit_interval",
+]  # fmt: skip

@@ -52,6 +52,7 @@ def experiment(args: argparse.Namespace) -> int:
         seeds=args.seeds,
         prompt_styles=args.prompt_styles,
         reward_models=args.reward_models,
+        alphas=args.alphas,
         reward_checkpoints=named_paths(args.reward_checkpoint),
         tune_instruction=args.tune_instruction,
         logdir=args.logdir,

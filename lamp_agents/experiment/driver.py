@@ -59,6 +59,7 @@ def run_experiment(
     seeds: Sequence[int] | None = None,
     prompt_styles: Sequence[int] = (DEFAULT_PROMPT_STYLE,),
     reward_models: Sequence[str] = (DEFAULT_REWARD_MODEL,),
+    alphas: Sequence[float] = (),
     reward_checkpoints: dict[str, str] | None = None,
     tune_instruction: int = 0,
     logdir: str | os.PathLike | None = None,
@@ -88,6 +89,7 @@ def run_experiment(
         config.seeds if seeds is None else seeds,
         prompt_styles,
         reward_models,
+        alphas,
     )
     checkpoints = dict(reward_checkpoints or {})
     used = {r.pretraining.reward_model for r in grid if r.pretraining} | {DEFAULT_REWARD_MODEL}

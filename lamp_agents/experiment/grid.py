@@ -11,8 +11,9 @@ Arms (the paper's Figure 5 and its baselines):
 A pretrained arm is finetuned on the task's instruction with its agent's finetuning protocol
 (``finetune_critic``: feature-SAC re-initialises its critics, as measured best; MWM keeps the
 paper's linear probe). Ablation grids repeat the pretrained arms for other prompt styles
-(Figure 6) or reward models (Figure 7); their runs are labelled ``lamp@style6``, ``lamp@r3m``,
-...
+(Figure 6) or reward models (Figure 7), and the ``lamp`` arm for other weights alpha (the
+paper's alpha ablation; ``p2e`` and ``vlm`` are its ends, alpha 1 and 0); their runs are
+labelled ``lamp@style6``, ``lamp@r3m``, ``lamp@alpha0.5``, ...
 
 An experiment preset is a BUDGET (steps, evaluations, the default grid); the agent's own sizes
 and schedule are its config preset (``agent_preset``, e.g. feature-SAC's ``default``).
@@ -52,6 +53,8 @@ ARMS: dict[str, Arm] = {
     "vlm": Arm(0.0),
 }
 DEFAULT_ARMS = ("scratch", "p2e", "lamp", "vlm")
+MIXED_ARM = "lamp"  # the arm an alpha ablation varies
+MIXED_ARM_ALPHA = ARMS[MIXED_ARM].alpha
 
 
 @dataclass(frozen=True)
@@ -138,21 +141,33 @@ def default_logdir(preset: str) -> Path:
 
 @dataclass(frozen=True)
 class Pretraining:
-    """One pretraining, shared by every task of its arm, seed, prompt style and reward model."""
+    """One pretraining, shared by every task of its arm, seed, prompt style, reward model and
+    alpha (``None``: the arm's own)."""
 
     arm: str
     seed: int
     prompt_style: int = DEFAULT_PROMPT_STYLE
     reward_model: str = DEFAULT_REWARD_MODEL
+    alpha: float | None = None
+
+    @property
+    def mix(self) -> float:
+        """The weight of novelty against the VLM this pretraining uses."""
+        own = ARMS[self.arm].alpha
+        assert own is not None, f"{self.arm} does not pretrain"
+        return own if self.alpha is None else self.alpha
 
     @property
     def label(self) -> str:
-        """The arm, tagged with its ablation variant: ``lamp``, ``lamp@style6``, ``lamp@r3m``."""
+        """The arm, tagged with its ablation variant: ``lamp``, ``lamp@style6``, ``lamp@r3m``,
+        ``lamp@alpha0.5``."""
         tags = []
         if self.prompt_style != DEFAULT_PROMPT_STYLE:
             tags.append(f"style{self.prompt_style}")
         if self.reward_model != DEFAULT_REWARD_MODEL:
             tags.append(self.reward_model)
+        if self.alpha is not None:
+            tags.append(f"alpha{self.alpha:g}")
         return "@".join([self.arm, *tags])
 
     @property
@@ -192,9 +207,12 @@ def make_grid(
     seeds: Sequence[int],
     prompt_styles: Sequence[int] = (DEFAULT_PROMPT_STYLE,),
     reward_models: Sequence[str] = (DEFAULT_REWARD_MODEL,),
+    alphas: Sequence[float] = (),
 ) -> list[Run]:
     """Every run, each once (repeated names on the command line count once); ``scratch`` does
-    not pretrain, so it runs once per task and seed whatever the ablation."""
+    not pretrain, so it runs once per task and seed whatever the ablation. ``alphas`` (each in
+    [0, 1]) vary the ``lamp`` arm's mix, whose own 0.9 is one of them only where given; the
+    other arms are defined by their alpha and keep it."""
     from lamp_rewards import MODEL_LOADERS, PROMPT_STYLES
 
     check_choices("arm", arms, ARMS)
@@ -203,6 +221,12 @@ def make_grid(
     check_choices("reward model", reward_models, MODEL_LOADERS)
     for seed in seeds:  # a negative one fails in a worker (gymnasium), 1.5 would become 1
         check_count("seed", seed, least=0)
+    for alpha in alphas:
+        if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0 <= alpha <= 1:
+            raise ValueError(f"alpha must be a number in [0, 1], got {alpha!r}")
+    if alphas and MIXED_ARM not in arms:
+        raise ValueError(f"alphas vary the {MIXED_ARM} arm, which this grid does not run")
+    mixes = [None if a == MIXED_ARM_ALPHA else float(a) for a in _unique(alphas)] or [None]
     arms, tasks = _unique(arms), _unique(tasks)
     seeds = _unique([check_run_seed(int(s)) for s in seeds])
     if not arms or not tasks or not seeds:
@@ -216,8 +240,9 @@ def make_grid(
                     continue
                 for style in _unique(prompt_styles):
                     for model in _unique(reward_models):
-                        job = Pretraining(arm, seed, int(style), model)
-                        runs.append(Run(job.label, task, seed, job))
+                        for mix in mixes if arm == MIXED_ARM else [None]:
+                            job = Pretraining(arm, seed, int(style), model, mix)
+                            runs.append(Run(job.label, task, seed, job))
     return runs
 
 

@@ -63,10 +63,9 @@ class AgentRunner:
                 "progress": False, "report": report}  # fmt: skip
 
     def pretrain(self, job: Pretraining, folder: Path, report: Report) -> None:
-        arm = ARMS[job.arm]
         self.api.pretrain(
             lamp_envs.PRETRAIN_ENV_ID, folder, self.config.pretrain_steps,
-            self.api.with_novelty(self.agent, arm.alpha, arm.novelty),
+            self.api.with_novelty(self.agent, job.mix, ARMS[job.arm].novelty),
             prompt_style=job.prompt_style, reward_model=job.reward_model,
             reward_checkpoint=self.reward_checkpoints.get(job.reward_model),
             **self._common(job.seed, report),

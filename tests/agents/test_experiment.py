@@ -306,6 +306,27 @@ def test_grid_counts_each_run_once_and_names_the_valid_arms():
     ]  # fmt: skip
 
 
+def test_an_alpha_ablation_varies_the_lamp_arm_and_its_pretrainings_use_it(monkeypatch):
+    from lamp_agents.experiment.runners import make_runner
+
+    grid = make_grid(["scratch", "p2e", "lamp"], [TASK], [0], alphas=[0.5, 0.9, 0.5])
+    assert [r.label for r in grid] == ["scratch", "p2e", "lamp@alpha0.5", "lamp"]
+    assert [r.pretraining.mix for r in grid[1:]] == [1.0, 0.5, 0.9]
+    with pytest.raises(ValueError, match=r"alpha must be a number in \[0, 1\], got 1.5"):
+        make_grid(["lamp"], [TASK], [0], alphas=[1.5])
+    with pytest.raises(ValueError, match="alphas vary the lamp arm, which this grid does not"):
+        make_grid(["scratch", "p2e"], [TASK], [0], alphas=[0.5])
+
+    runner = make_runner("feature-sac", get_preset("tiny"), overrides={}, reward_checkpoints={})
+    used = []
+    monkeypatch.setattr(runner.api, "pretrain", lambda env, folder, steps, config, **_: used.append(
+        (folder, config.alpha, config.novelty)))  # fmt: skip
+    for run in grid[1:]:
+        runner.pretrain(run.pretraining, Path(run.pretraining.name), report=None)
+    assert used == [(Path("p2e_seed0"), 1.0, "p2e"), (Path("lamp@alpha0.5_seed0"), 0.5, "p2e"),
+                    (Path("lamp_seed0"), 0.9, "p2e")]  # fmt: skip
+
+
 def test_runs_that_need_no_pretraining_start_beside_the_pretrainings():
     grid = make_grid(["scratch", "p2e", "lamp"], [TASK], [0])
     scratch, p2e, lamp = grid
