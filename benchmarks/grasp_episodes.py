@@ -10,7 +10,8 @@ has held the item for 3 steps, K steps of "straight up, gripper closed" replace 
 (then it acts again), and the table says how far the item came up and whether it stayed held.
 With the held state it prints where the tip sits above the task's grasp point, the two
 fingers' openings and how each finger touches the item (its side or its top), which tell a
-grasp around the body from fingertips resting on it.
+grasp around the body from fingertips resting on it; and, over the episode's second half, where
+the tip hovers: its median horizontal distance from the grasp point and height above it.
 
 The item's height and grasp state are read from the simulator to describe the episodes; the
 agent sees only its usual observations. Layouts are the evaluation's (the first ``--episodes``
@@ -58,13 +59,16 @@ def episode(agent, venv, seed: int, forced_lift: int = 0) -> dict[str, np.ndarra
     obs = venv.reset()
     rest = task.sim.position(item)[2]
     names = ("grasped", "lift", "tip_z", "open", "reward", "hold_tip_above", "hold_fingers",
-             "hold_contacts")  # fmt: skip
+             "hold_contacts", "tip_xy", "tip_dz")  # fmt: skip
     trace: dict[str, list] = {name: [] for name in names}
     done, held, lift_left = False, 0, None
+    def grasp_point() -> np.ndarray:
+        return task.grip_point() if hasattr(task, "grip_point") else task.sim.position(item)
+
     while not done:
         action, _ = agent.predict(obs, deterministic=True)
         if lift_left is None and held >= HELD_BEFORE_LIFT:
-            grip = task.grip_point() if hasattr(task, "grip_point") else task.sim.position(item)
+            grip = grasp_point()
             trace["hold_tip_above"].append(float(task.tip()[2] - grip[2]))
             trace["hold_fingers"].extend(float(f) for f in task.robot.finger_positions())
             trace["hold_contacts"].append(finger_contacts(task, item))
@@ -79,6 +83,9 @@ def episode(agent, venv, seed: int, forced_lift: int = 0) -> dict[str, np.ndarra
         trace["grasped"].append(float(task.grasped(item)))
         trace["lift"].append(float(task.sim.position(item)[2] - rest))
         trace["tip_z"].append(float(task.tip()[2]))
+        offset = task.tip() - grasp_point()
+        trace["tip_xy"].append(float(np.hypot(*offset[:2])))
+        trace["tip_dz"].append(float(offset[2]))
         trace["open"].append(float(action[0][3] > 0))
         trace["reward"].append(float(reward[0]))
     trace["return"] = [sum(trace["reward"]) + float(reward[0])]
@@ -107,7 +114,8 @@ def main() -> None:
     print(f"{args.logdir} ({saved['env_id']}), {args.episodes} greedy episodes on held-out layouts")
     print(f"agent steps of {config.action_repeat} env step(s) each")
     print("layout  success  steps held  first grasp  max lift (cm)  max tip z (m)  gripper flips"
-          "  return  tip above grasp pt (cm)  fingers (cm)  contacts")  # fmt: skip
+          "  return  tip above grasp pt (cm)  fingers (cm)  contacts  hover xy (cm)"
+          "  hover dz (cm)")  # fmt: skip
     for i, t in enumerate(traces):
         held = np.flatnonzero(t["grasped"])
         first = str(held[0]) if len(held) else "-"
@@ -115,9 +123,12 @@ def main() -> None:
         above = f"{100 * t['hold_tip_above'][0]:.1f}" if len(t["hold_tip_above"]) else "-"
         fingers = " ".join(f"{100 * f:.1f}" for f in t["hold_fingers"]) or "-"
         contacts = t["hold_contacts"][0] if len(t["hold_contacts"]) else "-"
+        half = len(t["tip_xy"]) // 2
+        hover_xy, hover_dz = (100 * np.median(t[k][half:]) for k in ("tip_xy", "tip_dz"))
         print(f"{i:6d}  {t['success'][0]:7.0f}  {len(held):10d}  {first:>11s}  "
               f"{100 * t['lift'].max():13.1f}  {t['tip_z'].max():13.3f}  {flips:13d}  "
-              f"{t['return'][0]:6.1f}  {above:>23s}  {fingers:>12s}  {contacts:>8s}")  # fmt: skip
+              f"{t['return'][0]:6.1f}  {above:>23s}  {fingers:>12s}  {contacts:>8s}  "
+              f"{hover_xy:13.1f}  {hover_dz:13.1f}")  # fmt: skip
     if forced:
         print(f"\nthe same layouts, {args.forced_lift} steps straight up with the gripper closed "
               f"once held for {HELD_BEFORE_LIFT} steps (then the agent acts again)")
