@@ -9,9 +9,11 @@ refused where it is taken, with :func:`check_run_seed`). Its training episodes a
 - the Stable-Baselines3 agents (feature-SAC, PPO): sub-env ``r`` of the training venv is seeded
   ``s + r`` once, and its later episodes draw their layouts from that env's own generator.
 
-Both lie in :data:`TRAINING_SEEDS`. Every agent evaluates on the same layouts, episode ``i`` of
-every evaluation being :func:`evaluation_seed` ``(i) = EVAL_SEED_BASE + i``
-(:data:`EVALUATION_SEEDS`); the MWM diagnosis replays :data:`HELD_OUT_SEEDS`.
+Both lie in :data:`TRAINING_SEEDS`. Feature-SAC's optional demonstrations (never part of the
+LAMP protocol) come from a one-env venv seeded :func:`demonstration_seed` ``(s)`` once, in
+:data:`DEMONSTRATION_SEEDS`, a training range of its own. Every agent evaluates on the same
+layouts, episode ``i`` of every evaluation being :func:`evaluation_seed` ``(i) = EVAL_SEED_BASE
++ i`` (:data:`EVALUATION_SEEDS`); the MWM diagnosis replays :data:`HELD_OUT_SEEDS`.
 
 The built-in reward model's demonstrations (:mod:`lamp_rewards.builtin.data`) have their own
 two ranges: its training episodes, :func:`reward_data_seed` in
@@ -32,6 +34,8 @@ RUN_SEEDS = range(MAX_RUN_SEED)
 # agents
 EPISODE_SEED_STRIDE = 100_000  # MWM: training episodes per run seed
 TRAINING_SEEDS = range(MAX_RUN_SEED * EPISODE_SEED_STRIDE)
+DEMONSTRATION_SEED_BASE = 1_500_000_000  # feature-SAC's scripted-expert episodes, per run seed
+DEMONSTRATION_SEEDS = range(DEMONSTRATION_SEED_BASE, DEMONSTRATION_SEED_BASE + MAX_RUN_SEED)
 EVAL_SEED_BASE = 2_000_000_000
 HELD_OUT_SEED = 3_000_000_000
 EVALUATION_SEEDS = range(EVAL_SEED_BASE, HELD_OUT_SEED)
@@ -80,6 +84,11 @@ def training_episode_seed(seed: int, episode: int) -> int:
     return seed * EPISODE_SEED_STRIDE + _index(episode, EPISODE_SEED_STRIDE, "training episode")
 
 
+def demonstration_seed(seed: int) -> int:
+    """The seed of run ``seed``'s demonstration venv (feature-SAC's optional expert episodes)."""
+    return DEMONSTRATION_SEED_BASE + check_run_seed(seed)
+
+
 def evaluation_seed(index: int) -> int:
     """The reset seed of episode ``index`` of every evaluation (every agent)."""
     return EVAL_SEED_BASE + _index(index, len(EVALUATION_SEEDS), "evaluation episode")
@@ -112,6 +121,8 @@ def reward_data_eval_seed(env_index: int, index: int) -> int:
 
 
 __all__ = [
+    "DEMONSTRATION_SEEDS",
+    "DEMONSTRATION_SEED_BASE",
     "EPISODE_SEED_STRIDE",
     "EVALUATION_SEEDS",
     "EVAL_SEED_BASE",
@@ -124,6 +135,7 @@ __all__ = [
     "RUN_SEEDS",
     "TRAINING_SEEDS",
     "check_run_seed",
+    "demonstration_seed",
     "evaluation_seed",
     "held_out_seed",
     "reward_data_seed",

@@ -102,6 +102,11 @@ def run_experiment(
             f"--reward-checkpoint for {unused}, which no run uses (reward models of this grid: "
             f"{', '.join(sorted(used))}; names: {', '.join(sorted(MODEL_LOADERS))})"
         )
+    if (agent_overrides or {}).get("demo_episodes"):
+        raise ValueError(
+            "the experiment runs the LAMP protocol, which has no demonstrations: drop "
+            "demo_episodes (an optional mode of lamp train)"
+        )
     spec = AgentSpec(
         agent, config, dict(agent_overrides or {}), checkpoints, tune_instruction, device
     )

@@ -57,6 +57,11 @@ class FeatureSACConfig(SideBySideEvaluation):
     # finetuning-protocols page); "probe" is the paper's.
     finetune_critic: str = "fresh"
     critic_warmup: int = 0
+    # An optional mode outside the LAMP protocol (lamp_agents.feature_sac.demonstrations):
+    # training from scratch with this many scripted-expert episodes in the replay, the share
+    # demo_fraction of every batch drawn from them (RLPD's half). 0: none, the protocol's way.
+    demo_episodes: int = 0
+    demo_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         """Refuse values SB3 would take and fail on much later (or silently misuse)."""
@@ -93,6 +98,10 @@ class FeatureSACConfig(SideBySideEvaluation):
         check_finetune_critic(self.finetune_critic)
         if not isinstance(self.critic_warmup, int) or self.critic_warmup < 0:
             raise ValueError(f"critic_warmup must be an integer >= 0, got {self.critic_warmup!r}")
+        if not isinstance(self.demo_episodes, int) or self.demo_episodes < 0:
+            raise ValueError(f"demo_episodes must be an integer >= 0, got {self.demo_episodes!r}")
+        if not 0.0 < self.demo_fraction < 1.0:
+            raise ValueError(f"demo_fraction must be in (0, 1), got {self.demo_fraction}")
         if self.novelty not in NOVELTIES:
             raise ValueError(f"novelty must be one of {NOVELTIES}, got {self.novelty!r}")
         if not 0.0 <= self.alpha <= 1.0:
@@ -112,6 +121,7 @@ class FeatureSACConfig(SideBySideEvaluation):
                 "n_steps": self.n_steps,
                 "gamma": self.gamma,
                 "success_fraction": self.success_fraction,
+                "demo_fraction": self.demo_fraction if self.demo_episodes else 0.0,
             },
             "learning_rate": self.learning_rate,
             "buffer_size": self.buffer_size,

@@ -10,6 +10,11 @@ every batch drawn from the agent's own successful episodes.
   online episodes): once an episode ends with ``info["is_success"]`` true, all its transitions
   are marked, and that fraction of each batch is drawn from marked transitions (uniformly from
   the whole buffer while none are marked). No demonstration enters: these are the agent's own.
+- **Demonstrations** (only where :meth:`FeatureReplayBuffer.use_demonstrations` gave it a store
+  of the scripted expert's episodes, :mod:`lamp_agents.feature_sac.demonstrations`; never in
+  the LAMP protocol): ``demo_fraction`` of each batch is drawn from that store, the rest as
+  above, as RLPD samples its offline and online buffers. The store is not part of the saved
+  replay: a resumed run rebuilds it.
 
 A run saves the buffer at every evaluation and a resumed run gets it back
 (:mod:`lamp_agents.sb3.replay_file`): the marks with it (``extra_arrays``), and each env's
@@ -21,6 +26,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
@@ -44,11 +50,14 @@ class FeatureReplayBuffer(DictReplayBuffer):
         n_steps: int = 1,
         gamma: float = 0.99,
         success_fraction: float = 0.0,
+        demo_fraction: float = 0.0,
     ) -> None:
         if not isinstance(n_steps, int) or n_steps < 1:
             raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
         if not 0.0 <= success_fraction <= 1.0:
             raise ValueError(f"success_fraction must be in [0, 1], got {success_fraction}")
+        if not 0.0 <= demo_fraction < 1.0:
+            raise ValueError(f"demo_fraction must be in [0, 1), got {demo_fraction}")
         super().__init__(
             buffer_size, observation_space, action_space, device, n_envs,
             optimize_memory_usage, handle_timeout_termination,
@@ -56,6 +65,16 @@ class FeatureReplayBuffer(DictReplayBuffer):
         self.n_steps, self.gamma, self.success_fraction = n_steps, gamma, success_fraction
         self.successful = np.zeros((self.buffer_size, self.n_envs), bool)
         self.episode_start = np.zeros(self.n_envs, np.int64)  # buffer position of each episode
+        self.demo_fraction = demo_fraction
+        self.demonstrations: FeatureReplayBuffer | None = None
+
+    def use_demonstrations(self, store: FeatureReplayBuffer) -> None:
+        """Draw ``demo_fraction`` of every batch from ``store`` (filled, never written again)."""
+        if not self.demo_fraction:
+            raise ValueError("demonstrations need demo_fraction > 0")
+        if store.size() == 0:
+            raise ValueError("the demonstration store is empty")
+        self.demonstrations = store
 
     def add(  # type: ignore[override]
         self,
@@ -85,7 +104,18 @@ class FeatureReplayBuffer(DictReplayBuffer):
         self, batch_size: int, env: VecNormalize | None = None
     ) -> DictReplayBufferSamples:
         """``batch_size`` transitions; rows and sub-envs are drawn from ``np.random``, the
-        generator SB3 seeds and its buffers draw from, in the same order as theirs."""
+        generator SB3 seeds and its buffers draw from, in the same order as theirs; the last
+        ``demo_fraction`` of them from the demonstrations, where there are any."""
+        if self.demonstrations is None:
+            return self._sample_own(batch_size, env)
+        from_demos = round(self.demo_fraction * batch_size)
+        own = self._sample_own(batch_size - from_demos, env)
+        demos = self.demonstrations.sample(from_demos, env)
+        return DictReplayBufferSamples(*(_joined(a, b) for a, b in zip(own, demos, strict=True)))
+
+    def _sample_own(
+        self, batch_size: int, env: VecNormalize | None = None
+    ) -> DictReplayBufferSamples:
         upper = self.buffer_size if self.full else self.pos
         rows = np.random.randint(0, upper, size=batch_size)  # noqa: NPY002
         envs = np.random.randint(0, self.n_envs, size=batch_size)  # noqa: NPY002
@@ -130,6 +160,13 @@ class FeatureReplayBuffer(DictReplayBuffer):
             rewards=self.to_torch(returns.astype(np.float32)),
             discounts=self.to_torch((self.gamma ** (last + 1)).reshape(-1, 1).astype(np.float32)),
         )
+
+
+def _joined(own: Any, demos: Any) -> Any:
+    """One field of two batches, one after the other (observation dicts key by key)."""
+    if isinstance(own, dict):
+        return {key: torch.cat([own[key], demos[key]]) for key in own}
+    return torch.cat([own, demos])
 
 
 __all__ = ["FeatureReplayBuffer"]

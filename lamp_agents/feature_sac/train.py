@@ -24,6 +24,7 @@ import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
+from tqdm import tqdm
 
 import lamp_envs
 from lamp_agents.common.devices import check_device
@@ -38,6 +39,7 @@ from lamp_agents.common.runs import (
     run_record,
 )
 from lamp_agents.feature_sac.config import PRESETS, FeatureSACConfig, get_config
+from lamp_agents.feature_sac.demonstrations import add_demonstrations
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
 from lamp_agents.feature_sac.policy import FeatureSACPolicy
@@ -49,7 +51,7 @@ from lamp_agents.sb3.language import LanguageRewardVecWrapper
 from lamp_agents.sb3.rnd import RNDRewardWrapper
 from lamp_agents.sb3.runs import MODEL_FILE, learn
 from lamp_agents.sb3.safe_load import load_into, read_model
-from lamp_envs.seeds import EVAL_SEED_BASE
+from lamp_envs.seeds import EVAL_SEED_BASE, demonstration_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 AGENT = "feature-sac"
@@ -178,7 +180,9 @@ def train_from_scratch(
     report: Callable[[int], object] | None = None,
 ) -> RunResult:
     """SAC with every part trained (actor, both critics, temperature) on ``env_id``; the
-    instruction is embedded by ``reward_model``'s text encoder."""
+    instruction is embedded by ``reward_model``'s text encoder. With ``config.demo_episodes``
+    the scripted expert's episodes join the replay first (an optional mode, not LAMP's:
+    :mod:`lamp_agents.feature_sac.demonstrations`)."""
     check_task(env_id)
     config = get_config() if config is None else config
     record = _record("scratch", config, env_id=env_id, steps=steps, eval_every=eval_every,
@@ -190,10 +194,24 @@ def train_from_scratch(
         venv = make_task_venv(env_id, config, models, seed)
         eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs)
         agent = new_agent(config, venv, seed, device)
+        if config.demo_episodes:
+            demo_venv = make_task_venv(env_id, config, models, demonstration_seed(seed), 1)
+            horizon = config.max_episode_steps // config.action_repeat
+            made = add_demonstrations(agent, demo_venv, config.demo_episodes, horizon)
+            if progress:
+                tqdm.write(made.line())
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,
                      config.action_repeat, progress, report)  # fmt: skip
 
     return run_once(logdir, record, start)
+
+
+def _no_demonstrations(config: FeatureSACConfig, kind: str) -> None:
+    if config.demo_episodes:
+        raise ValueError(
+            f"demo_episodes is for training from scratch (lamp train); a {kind} follows the "
+            "LAMP protocol, which has no demonstrations"
+        )
 
 
 def pretrain(
@@ -219,6 +237,7 @@ def pretrain(
             f"feature-SAC pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}"
         )
     config = get_config() if config is None else config
+    _no_demonstrations(config, "pretraining")
     record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,
                      seed=seed, device=device, prompt_style=prompt_style,
                      reward_model=reward_model, reward_checkpoint=reward_checkpoint)  # fmt: skip
@@ -331,6 +350,7 @@ def finetune(
     saved = read_run(pretrained)
     model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
     config = replace(saved["config"], **overrides)
+    _no_demonstrations(config, "finetuning")
     earlier = read_record(logdir) if Path(logdir).is_dir() else None
     models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
     agent = None

@@ -9,6 +9,7 @@ import pytest
 
 from lamp_envs import seeds
 from lamp_envs.seeds import (
+    DEMONSTRATION_SEEDS,
     EPISODE_SEED_STRIDE,
     EVALUATION_SEEDS,
     HELD_OUT_SEEDS,
@@ -22,6 +23,7 @@ from lamp_envs.seeds import (
 TRAINING = {
     "agents' training": TRAINING_SEEDS,
     "reward data's training": REWARD_DATA_TRAINING_SEEDS,
+    "feature-SAC's demonstrations": DEMONSTRATION_SEEDS,
 }
 EVALUATION = {
     "agents' evaluation": EVALUATION_SEEDS,
@@ -52,6 +54,8 @@ def test_the_seed_functions_stay_in_their_ranges_at_their_extremes():
     # SB3 agents: sub-env r of the training venv is seeded seed + r once
     assert last_seed + 10_000 in TRAINING_SEEDS
     assert seeds.evaluation_seed(0) == EVALUATION_SEEDS[0] == seeds.EVAL_SEED_BASE
+    assert seeds.demonstration_seed(0) == DEMONSTRATION_SEEDS[0]
+    assert seeds.demonstration_seed(last_seed) == DEMONSTRATION_SEEDS[-1]
     assert seeds.held_out_seed(0) == HELD_OUT_SEEDS[0] == seeds.HELD_OUT_SEED
     assert seeds.reward_data_seed(0, 0, 0, 0) == REWARD_DATA_TRAINING_SEEDS[0]
     top = seeds.reward_data_seed(
@@ -81,6 +85,8 @@ def test_a_seed_outside_the_run_seeds_is_refused(seed):
         seeds.training_episode_seed(seed, 0)
     with pytest.raises(ValueError, match="seed"):
         seeds.reward_data_seed(seed, 0, 0, 0)
+    with pytest.raises(ValueError, match="seed"):
+        seeds.demonstration_seed(seed)
 
 
 def test_indices_past_their_block_are_refused():
