@@ -102,6 +102,11 @@ class FeatureSACConfig(SideBySideEvaluation):
             raise ValueError(f"demo_episodes must be an integer >= 0, got {self.demo_episodes!r}")
         if not 0.0 < self.demo_fraction < 1.0:
             raise ValueError(f"demo_fraction must be in (0, 1), got {self.demo_fraction}")
+        if self.demo_episodes and self.demo_fraction + self.success_fraction > 1.0:
+            raise ValueError(
+                f"demo_fraction {self.demo_fraction} and success_fraction "
+                f"{self.success_fraction} are shares of one batch: their sum must be <= 1"
+            )
         if self.novelty not in NOVELTIES:
             raise ValueError(f"novelty must be one of {NOVELTIES}, got {self.novelty!r}")
         if not 0.0 <= self.alpha <= 1.0:

@@ -13,6 +13,7 @@ whatever the protocol; no experiment arm uses it, and it does not count as LAMP.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +23,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import lamp_envs
 from lamp_agents.feature_sac.replay import FeatureReplayBuffer
+from lamp_agents.sb3.language import base_vec_env
+from lamp_agents.sb3.terminal import next_observations
 
 
 @dataclass(frozen=True)
@@ -31,67 +34,76 @@ class Demonstrations:
     episodes: int
     successes: int
     transitions: int
+    seconds: float  # the rollout's wall time (a run's curve.csv counts from after it)
 
     def line(self) -> str:
+        """What a run prints of them."""
         return (
             f"{self.episodes} scripted-expert episodes in the replay ({self.successes} "
-            f"successful, {self.transitions} transitions)"
+            f"successful, {self.transitions} transitions, {self.seconds:.0f} s)"
         )
 
 
-def _gym_envs(venv: VecEnv) -> list[Any]:
-    """The gymnasium envs under a stack of VecEnv wrappers over a ``DummyVecEnv``."""
-    while not isinstance(venv, DummyVecEnv):
-        if not hasattr(venv, "venv"):
-            raise TypeError(f"demonstrations need a DummyVecEnv underneath, not {type(venv)}")
-        venv = venv.venv
-    return list(venv.envs)
+def expert_env(venv: VecEnv) -> Any:
+    """The one gymnasium env under a one-env stack of VecEnv wrappers over a ``DummyVecEnv``."""
+    base = base_vec_env(venv)
+    if not isinstance(base, DummyVecEnv) or venv.num_envs != 1:
+        raise ValueError(f"the expert's venv is one env in a DummyVecEnv, not {venv!r}")
+    return base.envs[0]
 
 
 def record_expert(
-    venv: VecEnv, episodes: int, horizon: int, n_steps: int, gamma: float
+    venv: VecEnv,
+    episodes: int,
+    horizon: int,
+    *,
+    n_steps: int = 1,
+    gamma: float = 0.99,
+    device: Any = "cpu",
 ) -> tuple[FeatureReplayBuffer, Demonstrations]:
     """``episodes`` whole expert episodes of a one-env ``venv`` (at most ``horizon`` agent
-    steps each) in a store with room for them, laid out as SB3 stores the agent's own (the last
-    observation of an ended episode from ``terminal_observation``, truncations marked as
+    steps each) in a store with room for them, laid out as SB3 stores the agent's own (the
+    last observation of an ended episode from ``terminal_observation``, truncations marked as
     timeouts)."""
     if episodes <= 0:
         raise ValueError(f"episodes must be positive, got {episodes}")
-    if venv.num_envs != 1:
-        raise ValueError(f"the expert's venv has one env, not {venv.num_envs}")
-    experts = [lamp_envs.make_expert(env) for env in _gym_envs(venv)]
+    expert = lamp_envs.make_expert(expert_env(venv))
     store = FeatureReplayBuffer(
-        episodes * horizon, venv.observation_space, venv.action_space, "cpu",
+        episodes * horizon, venv.observation_space, venv.action_space, device,
         n_steps=n_steps, gamma=gamma,
     )  # fmt: skip
+    start = time.perf_counter()
     obs = venv.reset()
     finished = successes = 0
     while finished < episodes:
-        actions = np.stack([expert() for expert in experts]).astype(np.float32)
-        next_obs, rewards, dones, infos = venv.step(actions)
-        stored_next = {key: value.copy() for key, value in next_obs.items()}
-        for env in np.flatnonzero(dones):
-            for key, value in infos[env]["terminal_observation"].items():
-                stored_next[key][env] = value
+        if store.full:
+            raise RuntimeError(f"an expert episode ran past {horizon} agent steps")
+        action = np.asarray([expert()], np.float32)
+        next_obs, rewards, dones, infos = venv.step(action)
+        if dones[0]:
             finished += 1
-            successes += bool(infos[env].get("is_success", False))
-        store.add(obs, stored_next, actions, rewards, dones, infos)
+            successes += bool(infos[0].get("is_success", False))
+        store.add(obs, next_observations(next_obs, dones, infos), action, rewards, dones, infos)
         obs = next_obs
-    return store, Demonstrations(finished, successes, store.size())
+    seconds = time.perf_counter() - start
+    return store, Demonstrations(finished, successes, store.size(), round(seconds, 1))
 
 
 def add_demonstrations(agent: SAC, venv: VecEnv, episodes: int, horizon: int) -> Demonstrations:
     """``episodes`` expert episodes of a one-env ``venv`` into ``agent``'s replay as its
-    demonstration store (``venv`` is closed after)."""
+    demonstration store, on the replay's device (``venv`` is closed after)."""
     buffer = agent.replay_buffer
     if not isinstance(buffer, FeatureReplayBuffer):
         raise TypeError(f"demonstrations need a FeatureReplayBuffer, not {type(buffer)}")
     try:
-        store, made = record_expert(venv, episodes, horizon, buffer.n_steps, buffer.gamma)
+        store, made = record_expert(
+            venv, episodes, horizon, n_steps=buffer.n_steps, gamma=buffer.gamma,
+            device=buffer.device,
+        )  # fmt: skip
     finally:
         venv.close()
     buffer.use_demonstrations(store)
     return made
 
 
-__all__ = ["Demonstrations", "add_demonstrations", "record_expert"]
+__all__ = ["Demonstrations", "add_demonstrations", "expert_env", "record_expert"]

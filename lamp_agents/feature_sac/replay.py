@@ -109,20 +109,23 @@ class FeatureReplayBuffer(DictReplayBuffer):
         if self.demonstrations is None:
             return self._sample_own(batch_size, env)
         from_demos = round(self.demo_fraction * batch_size)
-        own = self._sample_own(batch_size - from_demos, env)
+        own = self._sample_own(batch_size - from_demos, env, whole=batch_size)
         demos = self.demonstrations.sample(from_demos, env)
         return DictReplayBufferSamples(*(_joined(a, b) for a, b in zip(own, demos, strict=True)))
 
     def _sample_own(
-        self, batch_size: int, env: VecNormalize | None = None
+        self, batch_size: int, env: VecNormalize | None = None, whole: int | None = None
     ) -> DictReplayBufferSamples:
+        """``batch_size`` of the agent's own transitions, ``success_fraction`` of the ``whole``
+        batch they are part of (default: themselves) from its successful episodes."""
         upper = self.buffer_size if self.full else self.pos
         rows = np.random.randint(0, upper, size=batch_size)  # noqa: NPY002
         envs = np.random.randint(0, self.n_envs, size=batch_size)  # noqa: NPY002
         if not self.success_fraction:
             return self._samples(rows, envs, env)
         marked_rows, marked_envs = np.nonzero(self.successful[:upper])
-        n_marked = round(self.success_fraction * batch_size) if len(marked_rows) else 0
+        share = round(self.success_fraction * (whole or batch_size))
+        n_marked = min(share, batch_size) if len(marked_rows) else 0
         if n_marked:
             pick = np.random.randint(0, len(marked_rows), size=n_marked)  # noqa: NPY002
             rows[:n_marked], envs[:n_marked] = marked_rows[pick], marked_envs[pick]

@@ -15,8 +15,9 @@ replay buffer's arrays, :mod:`lamp_agents.sb3.replay_file`) as the checkpoint
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
-from dataclasses import fields, replace
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from tqdm import tqdm
 
 import lamp_envs
 from lamp_agents.common.devices import check_device
+from lamp_agents.common.files import replacing
 from lamp_agents.common.runs import (
     EVAL_EVERY,
     OpenRun,
@@ -55,6 +57,7 @@ from lamp_envs.seeds import EVAL_SEED_BASE, demonstration_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 AGENT = "feature-sac"
+DEMONSTRATIONS_FILE = "demonstrations.json"  # what the optional demonstrations mode recorded
 DEFAULT_PRESET = "default"
 
 
@@ -196,8 +199,10 @@ def train_from_scratch(
         agent = new_agent(config, venv, seed, device)
         if config.demo_episodes:
             demo_venv = make_task_venv(env_id, config, models, demonstration_seed(seed), 1)
-            horizon = config.max_episode_steps // config.action_repeat
+            horizon = -(-config.max_episode_steps // config.action_repeat)
             made = add_demonstrations(agent, demo_venv, config.demo_episodes, horizon)
+            with replacing(run.logdir / DEMONSTRATIONS_FILE) as tmp:
+                tmp.write_text(json.dumps(asdict(made), indent=2))
             if progress:
                 tqdm.write(made.line())
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,

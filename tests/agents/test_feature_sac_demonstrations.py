@@ -1,6 +1,8 @@
 """Feature-SAC's optional demonstrations mode: the expert's episodes in a store of their own, a
 fixed share of each batch drawn from it, and refused wherever the LAMP protocol runs."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from lamp_agents.experiment.driver import run_experiment
 from lamp_agents.experiment.grid import get_preset
 from lamp_agents.feature_sac import train
 from lamp_agents.feature_sac.config import get_config
-from lamp_agents.feature_sac.demonstrations import _gym_envs, record_expert
+from lamp_agents.feature_sac.demonstrations import expert_env, record_expert
 from lamp_agents.feature_sac.features import FEATURES_KEY
 from lamp_agents.feature_sac.replay import FeatureReplayBuffer
 from tests.agents.test_feature_sac_levers import ACTIONS, SPACE, batch_rows, filled_buffer
@@ -41,6 +43,15 @@ def test_the_demonstrations_fill_the_last_share_of_each_batch():
     assert len(samples.discounts) == len(samples.dones) == len(samples.actions) == 16
 
 
+def test_the_success_share_is_of_the_whole_batch_beside_demonstrations():
+    steps = [(0, False)] * 4
+    own = filled_buffer([(steps, False), (steps, True)], success_fraction=0.25, demo_fraction=0.5)
+    own.use_demonstrations(filled_buffer([(steps, False)]))
+    np.random.seed(2)  # noqa: NPY002
+    rows = batch_rows(own, 64)
+    assert all(4 <= r <= 7 for r in rows[:16])  # a quarter of 64 from the successful episode
+
+
 def test_a_store_is_refused_without_a_share_or_when_empty():
     with pytest.raises(ValueError, match="demo_fraction"):
         filled_buffer([], demo_fraction=1.0)
@@ -63,10 +74,10 @@ def models(demo_config):
 
 def test_the_experts_episode_is_stored_as_the_agent_would_store_it(demo_config, models):
     venv = train.make_task_venv(TASK, demo_config, models, seed=1_500_000_000, n_envs=1)
-    store, made = record_expert(venv, 1, 150, n_steps=1, gamma=0.99)
+    store, made = record_expert(venv, 1, 150)
     # the same expert on the same layout, step by step, for the rewards it should have stored
     replay = train.make_task_venv(TASK, demo_config, models, seed=1_500_000_000, n_envs=1)
-    expert = lamp_envs.make_expert(_gym_envs(replay)[0])
+    expert = lamp_envs.make_expert(expert_env(replay))
     obs, rewards, done = replay.reset(), [], False
     first = obs[FEATURES_KEY].copy()
     while not done:
@@ -86,6 +97,14 @@ def test_the_experts_episode_is_stored_as_the_agent_would_store_it(demo_config, 
     )
 
 
+def test_the_expert_still_succeeds_with_action_repeat(models):
+    config = get_config("tiny", max_episode_steps=150, action_repeat=2, demo_episodes=1)
+    venv = train.make_task_venv(TASK, config, models, seed=1_500_000_001, n_envs=1)
+    store, made = record_expert(venv, 1, 75)  # 75 agent steps of 2 env steps
+    venv.close()
+    assert made.successes == 1 and made.transitions == store.size() == 75
+
+
 def test_a_run_with_demonstrations_samples_them_and_the_protocol_refuses_them(
     tmp_path, demo_config
 ):
@@ -96,6 +115,8 @@ def test_a_run_with_demonstrations_samples_them_and_the_protocol_refuses_them(
     store = result.agent.replay_buffer.demonstrations
     assert store is not None and store.size() == 40  # one whole 40-step expert episode
     assert result.agent.replay_buffer.demo_fraction == 0.5
+    recorded = json.loads((tmp_path / "demo" / train.DEMONSTRATIONS_FILE).read_text())
+    assert recorded["episodes"] == 1 and recorded["transitions"] == 40
     with pytest.raises(ValueError, match="LAMP protocol"):
         train.pretrain(lamp_envs.PRETRAIN_ENV_ID, tmp_path / "pre", 10, demo_config)
     with pytest.raises(ValueError, match="no demonstrations"):
@@ -109,5 +130,7 @@ def test_demonstration_fields_are_checked():
         get_config(demo_episodes=-1)
     with pytest.raises(ValueError, match="demo_fraction"):
         get_config(demo_episodes=5, demo_fraction=1.0)
+    with pytest.raises(ValueError, match="sum"):
+        get_config(demo_episodes=5, demo_fraction=0.8, success_fraction=0.25)
     assert get_config().sac_kwargs()["replay_buffer_kwargs"]["demo_fraction"] == 0.0
     assert get_config(demo_episodes=3).sac_kwargs()["replay_buffer_kwargs"]["demo_fraction"] == 0.5
