@@ -13,6 +13,7 @@ lamp pretrain --agent mwm --steps 30000 --logdir runs/mwm_pre  # any agent: mwm,
 from __future__ import annotations
 
 import argparse
+import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -158,9 +159,14 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
     parser.add_argument(
         "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override config fields"
     )
-    parser.add_argument("--steps", type=positive_int, default=steps, help="env steps in all")
+    parser.add_argument(
+        "--steps", type=positive_int, default=steps, help=f"env steps in all (default {steps})"
+    )
     parser.add_argument("--logdir", required=True, help="the run's folder")
-    parser.add_argument("--seed", type=run_seed, default=0)
+    parser.add_argument(
+        "--seed", type=run_seed, default=0,
+        help="the run's seed, 0-999 (networks, exploration, training layouts; default 0)",
+    )  # fmt: skip
     parser.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, cuda:1, ...")
     parser.add_argument(
         "--reward-model",
@@ -196,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
         "experiment",
         help="pretrain + finetune the paper's arms (Figure 5) and their statistics, resumable",
         description="Run the scratch / p2e / rnd / lamp / vlm comparison (ablations: prompt "
-        "styles, reward models), then write summary.json (rliable: IQM success AUC with 95%% "
+        "styles, reward models), then write summary.json (rliable: IQM success AUC with 95% "
         "intervals, probabilities of improvement) and the figures; finished runs in LOGDIR "
         "are skipped, so re-running a killed experiment resumes it.",
         epilog="experiment presets (step budgets): tiny (tests), quick (the main job: scratch, "
@@ -355,9 +361,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _PrintHandler(logging.Handler):
+    """The package's INFO messages (a run resumed or extended) as plain lines on stdout."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(self.format(record), flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``lamp`` console script."""
     args = build_parser().parse_args(argv)
+    package_log = logging.getLogger("lamp")
+    if not any(isinstance(handler, _PrintHandler) for handler in package_log.handlers):
+        package_log.addHandler(_PrintHandler())
+        package_log.setLevel(logging.INFO)
     return args.handler(args)
 
 

@@ -15,7 +15,7 @@ import argparse
 from typing import Any
 
 from lamp_agents.common.registry import get_agent
-from lamp_agents.common.runs import RunResult, read_curve, read_done, read_record
+from lamp_agents.common.runs import RunResult, read_record
 from lamp_agents.common.settings import parse_assignments
 
 
@@ -40,21 +40,6 @@ def _common(args: argparse.Namespace) -> dict[str, Any]:
             "progress": not args.no_progress}  # fmt: skip
 
 
-def _announce(logdir: str, steps: int) -> None:
-    """Say so where this command resumes an earlier attempt, or goes on with a finished one to
-    a larger budget."""
-    saved = read_record(logdir)
-    if saved is None:
-        return
-    rows = read_curve(logdir)
-    last = f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation"
-    if read_done(logdir) is None:
-        print(f"resuming {logdir} ({last})", flush=True)
-    elif isinstance(saved.get("steps"), int) and steps > saved["steps"]:
-        print(f"extending {logdir} from {saved['steps']} to {steps} env steps ({last})",
-              flush=True)  # fmt: skip
-
-
 def _report(result: RunResult) -> int:
     before = result.agent is None  # reported by the run contract without running
     what = "had finished before: nothing to do" if before else "finished"
@@ -66,7 +51,6 @@ def _report(result: RunResult) -> int:
 
 def train(args: argparse.Namespace) -> int:
     api = get_agent(args.agent).api()
-    _announce(args.logdir, args.steps)
     result = api.train_from_scratch(
         args.env, args.logdir, args.steps, config(args), reward_model=args.reward_model,
         reward_checkpoint=args.reward_checkpoint, **_common(args),
@@ -76,7 +60,6 @@ def train(args: argparse.Namespace) -> int:
 
 def pretrain(args: argparse.Namespace) -> int:
     api = get_agent(args.agent).api()
-    _announce(args.logdir, args.steps)
     result = api.pretrain(
         args.env, args.logdir, args.steps, config(args), prompt_style=args.prompt_style,
         reward_model=args.reward_model, reward_checkpoint=args.reward_checkpoint,
@@ -105,7 +88,6 @@ def finetune(args: argparse.Namespace) -> int:
         raise ValueError("finetuning takes the pretraining's config: use --set, not --preset")
     _check_language_model(args)
     api = get_agent(args.agent).api()
-    _announce(args.logdir, args.steps)
     result = api.finetune(
         args.env, args.logdir, args.steps, args.checkpoint, instruction=args.instruction,
         tune_instruction=args.tune_instruction, **_common(args), **overrides(args),

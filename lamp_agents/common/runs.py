@@ -21,6 +21,7 @@ checkpoint to the new budget, finished or not (:func:`extend`).
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -32,6 +33,8 @@ from lamp_agents.common.devices import check_device
 from lamp_agents.common.files import append_rows, read_rows, replacing, write_rows
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
 from lamp_envs.seeds import check_run_seed
+
+log = logging.getLogger("lamp.runs")  # resuming and extending runs; the CLI prints its INFO
 
 SCHEMA = "lamp-run/2"
 CONFIG_FILE = "config.json"
@@ -117,12 +120,15 @@ def check_same(logdir: Path, saved: Mapping[str, Any], given: Mapping[str, Any])
     def saved_as(key: str) -> str:  # a field this lamp has and the saved run's lamp had not
         return f"saved {theirs[key]!r}" if key in theirs else "not saved (an older lamp's run)"
 
+    longer = isinstance(theirs.get("steps"), int) and ours.get("steps", 0) > theirs["steps"]
     differ = [f"{k}: {saved_as(k)}, given {ours.get(k)!r}"
-              for k in sorted(set(ours) | set(theirs)) if ours.get(k) != theirs.get(k)]  # fmt: skip
+              for k in sorted(set(ours) | set(theirs))
+              if ours.get(k) != theirs.get(k) and not (k == "steps" and longer)]  # fmt: skip
     if differ:
+        extend_hint = " (a larger --steps extends it only with every other setting its own)"
         raise OtherRun(
             f"{logdir} holds a run with other settings ({'; '.join(differ)}): re-run it with "
-            "its own settings, or give another --logdir"
+            f"its own settings{extend_hint if longer else ''}, or give another --logdir"
         )
 
 
@@ -202,6 +208,7 @@ def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
     one with the same settings and a smaller budget is extended to this one's (:func:`extend`);
     one with other settings is refused by name (:func:`check_same`), as are files of no run,
     with an :class:`OtherRun`."""
+    existed = Path(logdir).exists()
     with hold_logdir(logdir) as logdir:
         saved = read_record(logdir)
         if saved is None:
@@ -210,12 +217,36 @@ def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
                                "or an older lamp's): give this run another --logdir")  # fmt: skip
             with replacing(logdir / CONFIG_FILE) as tmp:
                 tmp.write_text(json.dumps(record, indent=2))
-            yield OpenRun(logdir, record, resumed=False, done=None)
+            try:
+                yield OpenRun(logdir, record, resumed=False, done=None)
+            except Exception:
+                _forget_unstarted(logdir, existed)
+                raise
             return
-        if _grows_budget(saved, record):
+        rows = read_curve(logdir)
+        last = f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation"
+        grows = _grows_budget(saved, record)
+        if grows:
+            log.info(f"extending {logdir} from {saved['steps']} to {record['steps']} env steps "
+                     f"({last})")  # fmt: skip
             saved = extend(logdir, saved, record["steps"])
         check_same(logdir, saved, record)
-        yield OpenRun(logdir, saved, resumed=True, done=read_done(logdir))
+        done = read_done(logdir)
+        if done is None and not grows:
+            log.info(f"resuming {logdir} ({last})")
+        yield OpenRun(logdir, saved, resumed=True, done=done)
+
+
+def _forget_unstarted(logdir: Path, existed: bool) -> None:
+    """After a new run failed before writing anything but its record (a reward model that
+    will not load, say): remove the record, and the folder where this run made it, so that the
+    corrected command starts afresh instead of being refused as another run's."""
+    if {path.name for path in logdir.iterdir()} - {CONFIG_FILE, LOCK_FILE}:
+        return
+    (logdir / CONFIG_FILE).unlink(missing_ok=True)
+    if not existed:
+        (logdir / LOCK_FILE).unlink(missing_ok=True)
+        logdir.rmdir()
 
 
 def _grows_budget(saved: Mapping[str, Any], given: Mapping[str, Any]) -> bool:

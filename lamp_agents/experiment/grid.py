@@ -225,7 +225,10 @@ def make_grid(
         if isinstance(alpha, bool) or not isinstance(alpha, int | float) or not 0 <= alpha <= 1:
             raise ValueError(f"alpha must be a number in [0, 1], got {alpha!r}")
     if alphas and MIXED_ARM not in arms:
-        raise ValueError(f"alphas vary the {MIXED_ARM} arm, which this grid does not run")
+        raise ValueError(
+            f"alphas vary the {MIXED_ARM} arm, which this grid does not run: add {MIXED_ARM} to "
+            "--arms"
+        )
     mixes = [None if a == MIXED_ARM_ALPHA else float(a) for a in _unique(alphas)] or [None]
     arms, tasks = _unique(arms), _unique(tasks)
     seeds = _unique([check_run_seed(int(s)) for s in seeds])

@@ -227,12 +227,20 @@ def read_run_curves(logdir: str | Path) -> tuple[dict[str, np.ndarray], dict[str
     ``metrics.csv`` (``kind=episode`` rows; an older MWM run's evaluations are its
     ``kind=eval`` rows there). ``logdir`` may also name such a CSV file itself."""
     path = Path(logdir)
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} does not exist: give the logdir of a run (lamp train, pretrain, finetune) "
+            "or of an experiment (lamp experiment)"
+        )
     if path.is_file() and path.suffix != ".csv":
         raise ValueError(f"{path} is a file, not a run's folder or its curve.csv / metrics.csv")
     folder, files = (path, RUN_FILES) if path.is_dir() else (path.parent, (path.name,))
     found = [folder / name for name in files if (folder / name).is_file()]
     if not found:
-        raise FileNotFoundError(f"{path} holds no run's curves (no curve.csv or metrics.csv)")
+        raise FileNotFoundError(
+            f"{path} holds no run's curves (no curve.csv or metrics.csv): give runs' logdirs, "
+            "or one experiment's logdir alone"
+        )
     episodes: dict[str, np.ndarray] = {}
     evaluations: dict[str, np.ndarray] | None = None
     for file in found:

@@ -198,6 +198,8 @@ def train_from_scratch(
         eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs)
         agent = new_agent(config, venv, seed, device)
         if config.demo_episodes:
+            if progress:
+                tqdm.write(f"recording {config.demo_episodes} scripted-expert episodes")
             demo_venv = make_task_venv(env_id, config, models, demonstration_seed(seed), 1)
             horizon = -(-config.max_episode_steps // config.action_repeat)
             made = add_demonstrations(agent, demo_venv, config.demo_episodes, horizon)

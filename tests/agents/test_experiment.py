@@ -220,7 +220,7 @@ def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
     [
         ("--arms", "bogus", ", ".join(ARMS)),
         ("--tasks", "LampNope-v0", TASK_IDS[0]),
-        ("--preset", "huge", "tiny, quick, small, table, paper"),
+        ("--preset", "huge", "tiny, quick, small, grasp, table, paper"),
         ("--prompt-styles", "9", "1, 2, 3, 4, 5, 6"),
         ("--set", "no_such_field=1", "FeatureSACConfig has no field"),
         ("--agent", "dreamer", "invalid choice"),

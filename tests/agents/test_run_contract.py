@@ -98,11 +98,17 @@ def test_a_killed_run_resumes_a_finished_one_is_left_and_others_are_refused(
 
     other = [*argv[:5], "--steps", "80", "--logdir", str(logdir), *TINY[:3], "12", *TINY[4:],
              "--seed", "1"]  # fmt: skip
-    err = refused(other, capsys)
+    with pytest.raises(SystemExit):
+        main(other)
+    out, err = capsys.readouterr()
     assert f"{logdir} holds a run with other settings (" in err
-    for named in ("config.max_episode_steps: saved 10, given 12", "seed: saved 0, given 1",
-                  "steps: saved 60, given 80"):  # fmt: skip
+    for named in ("config.max_episode_steps: saved 10, given 12", "seed: saved 0, given 1"):
         assert named in err
+    # a larger budget is no difference of its own: the message says what else must match, and
+    # nothing claimed the run was being extended
+    assert "; steps: saved" not in err and "(steps: saved" not in err
+    assert "a larger --steps extends it only with" in err
+    assert "extending" not in out
     assert {p: p.stat().st_mtime_ns for p in logdir.rglob("*") if p.is_file()} == files
 
 
@@ -150,3 +156,16 @@ def test_finetune_takes_the_pretrainings_logdir(agent, tmp_path, capsys) -> None
     assert (record["kind"], record["pretrained"]) == ("finetune", str(pre))
     assert record["preset"] == "tiny"
     assert read_curve(fin) and (fin / DONE_FILE).is_file()
+
+
+def test_a_run_refused_before_it_starts_leaves_no_record_behind(tmp_path, capsys) -> None:
+    """A reward model that will not load fails after the run's record was written: the record
+    goes (and the folder this command made), so the corrected command is not refused."""
+    argv = ["train", "--env", TASK, "--steps", "20", *TINY, "--reward-model", "r3m"]
+    new, kept = tmp_path / "new", tmp_path / "kept"
+    kept.mkdir()
+    for logdir in (new, kept):
+        err = refused([*argv, "--logdir", str(logdir)], capsys)
+        assert "checkpoint" in err
+    assert not new.exists()
+    assert [p.name for p in kept.iterdir()] in ([], [".lock"])
