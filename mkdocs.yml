@@ -57,6 +57,7 @@ nav:
       - The quick preset: results/quick.md
       - The small grid: results/small_experiment.md
       - Small grid, critics trained: results/small_critics_trained.md
+      - The grasp grid: results/grasp_experiment.md
       - Finetuning protocols: results/finetune_protocols.md
       - feature-SAC on eight tasks: results/feature_sac_table.md
       - Grasping levers: results/grasping.md

@@ -54,7 +54,7 @@ def test_the_readme_is_short_and_names_no_machine():
     assert not re.search(r"AVX|AMX|EPYC|2-core|lent", text)
 
 
-def test_the_readmes_results_table_is_the_small_grids_summary():
-    summary = json.loads((ROOT / "docs/results/small_experiment/summary.json").read_text())
+def test_the_readmes_results_table_is_the_grasp_grids_summary():
+    summary = json.loads((ROOT / "docs/results/grasp_experiment/summary.json").read_text())
     arms = summary_table(summary).split("\n\n")[0]
     assert arms in (ROOT / "README.md").read_text()
