@@ -16,13 +16,13 @@ largest) timed in the same run: no path that does the same arithmetic can be fas
 from __future__ import annotations
 
 import argparse
-import platform
 import tempfile
 import time
 
 import gymnasium as gym
 import numpy as np
 import torch
+from agent_speed import describe_cpu  # a sibling script: benchmarks/ is on sys.path
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -117,7 +117,7 @@ def main() -> None:
     from lamp_agents.feature_sac.config import FeatureSACConfig
 
     overrides = parse_assignments(FeatureSACConfig, args.set)
-    print(f"CPU: {platform.processor() or platform.machine()}; {describe_bf16('cpu')}")
+    print(f"{describe_cpu()}; {describe_bf16('cpu')}")
     print(f"torch {torch.__version__}, {args.threads} thread(s), batch {args.batch}, {overrides}")
     sb3, ours = agents(overrides)
     times: dict[str, list[float]] = {"sb3": [], "package": []}
