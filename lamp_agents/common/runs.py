@@ -223,18 +223,21 @@ def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
                 _forget_unstarted(logdir, existed)
                 raise
             return
-        rows = read_curve(logdir)
-        last = f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation"
         grows = _grows_budget(saved, record)
         if grows:
             log.info(f"extending {logdir} from {saved['steps']} to {record['steps']} env steps "
-                     f"({last})")  # fmt: skip
+                     f"({_last_evaluation(logdir)})")  # fmt: skip
             saved = extend(logdir, saved, record["steps"])
         check_same(logdir, saved, record)
         done = read_done(logdir)
         if done is None and not grows:
-            log.info(f"resuming {logdir} ({last})")
+            log.info(f"resuming {logdir} ({_last_evaluation(logdir)})")
         yield OpenRun(logdir, saved, resumed=True, done=done)
+
+
+def _last_evaluation(logdir: Path) -> str:
+    rows = read_curve(logdir)
+    return f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation"
 
 
 def _forget_unstarted(logdir: Path, existed: bool) -> None:
