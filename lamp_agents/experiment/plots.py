@@ -9,6 +9,8 @@ pretrain_curves.png    the pretraining evaluations' reach-and-grasp return per a
                        (the paper's appendix figure)
 sample_efficiency.png  IQM success rate over all runs of an arm against steps, 95% CIs
 performance_profile.png  fraction of runs whose success AUC exceeds tau, 95% CIs
+arm_scores.png         each arm's IQM success AUC with its 95% CI, and every run's AUC
+                       (an ablation's arms side by side)
 final_success.md       the summary's tables (see :mod:`lamp_agents.experiment.stats`)
 
 Run logdirs (``lamp train|pretrain|finetune``, any agent) get one figure for all of them
@@ -203,6 +205,40 @@ def plot_statistics(logdir: Path, curves: Curves, reps: int = BOOTSTRAP_REPS) ->
     return paths
 
 
+def draw_arm_scores(ax: Any, summary: dict[str, Any]) -> None:
+    """One row per arm of ``summary`` (``summary.json``'s layout): its IQM success AUC, the
+    IQM's 95% interval as a bar, and each run's success AUC as a dot (the seeds behind it)."""
+    arms = arm_order(summary["arms"])
+    for row, arm in enumerate(arms):
+        stats = summary["arms"][arm]
+        (low, high), iqm = stats["ci95"], stats["iqm_success_auc"]
+        ax.plot([low, high], [row, row], color="C0", linewidth=6, alpha=0.35, solid_capstyle="butt")
+        ax.plot([iqm], [row], "|", color="C0", markersize=16, markeredgewidth=2)
+        runs = [r["success_auc"] for r in summary["runs"] if r["arm"] == arm]
+        ax.plot(runs, [row] * len(runs), "o", color="k", markersize=3, alpha=0.6)
+        ax.annotate(f"{iqm:.2f} [{low:.2f}, {high:.2f}]", (1.0, row), xycoords=("axes fraction",
+                    "data"), xytext=(4, 0), textcoords="offset points", va="center",
+                    fontsize="small")  # fmt: skip
+    ax.set_yticks(range(len(arms)), arms)
+    ax.set_ylim(len(arms) - 0.5, -0.5)  # the first arm on top
+    ax.set_xlabel("success AUC (bar: IQM's stratified bootstrap 95% CI; dots: runs)")
+    ax.grid(axis="x", alpha=0.3)
+
+
+def plot_arm_scores(logdir: Path, summary: dict[str, Any]) -> Path:
+    """:func:`draw_arm_scores` of the summary, titled with its tasks."""
+    plt = _pyplot()
+    arms = len(summary["arms"])
+    fig, ax = plt.subplots(figsize=(7, 1.2 + 0.45 * arms))
+    draw_arm_scores(ax, summary)
+    ax.set_title(f"{', '.join(summary['tasks'])}: IQM success AUC per arm", fontsize=9)
+    fig.tight_layout()
+    path = logdir / "arm_scores.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Path]]:
     """Summary, table and every figure of a logdir; returns the table and the files written."""
     from lamp_agents.experiment.stats import SUMMARY_FILE, summarize
@@ -213,7 +249,7 @@ def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Pa
     table = summary_table(summary)
     (logdir / TABLE_FILE).write_text(table)
     files = [logdir / SUMMARY_FILE, logdir / TABLE_FILE, plot_finetune_curves(logdir, curves)]
-    files += plot_statistics(logdir, curves, reps)
+    files += [*plot_statistics(logdir, curves, reps), plot_arm_scores(logdir, summary)]
     pretrain = plot_pretrain_curves(logdir)
     return table, files + ([pretrain] if pretrain else [])
 
@@ -281,7 +317,7 @@ def plot_runs(
     # a panel of training episodes only where a run logs them (MWM does, feature-SAC not)
     panels = 3 if with_episodes else 2
     fig, axes = plt.subplots(1, panels, figsize=(13 * panels / 3 + 0.5 * (3 - panels), 3.6))
-    episode_ax, success_ax, return_ax = (axes if with_episodes else (None, *axes))
+    episode_ax, success_ax, return_ax = axes if with_episodes else (None, *axes)
     envs, budget = set(), 0
     for label, logdir in runs.items():
         config = Path(logdir) / "config.json"

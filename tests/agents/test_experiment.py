@@ -91,6 +91,7 @@ def test_tiny_grid_writes_curves_summary_figures_and_models(logdir, killed):
         "pretrain_curves",
         "sample_efficiency",
         "performance_profile",
+        "arm_scores",
     ):
         png = (logdir / f"{figure}.png").read_bytes()
         assert png.startswith(b"\x89PNG") and len(png) > 1000, figure
