@@ -202,9 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
         "experiment",
         help="pretrain + finetune the paper's arms (Figure 5) and their statistics, resumable",
         description="Run the scratch / p2e / rnd / lamp / vlm comparison (ablations: prompt "
-        "styles, reward models), then write summary.json (rliable: IQM success AUC with 95% "
-        "intervals, probabilities of improvement) and the figures; finished runs in LOGDIR "
-        "are skipped, so re-running a killed experiment resumes it.",
+        "styles, reward models, the lamp arm's alpha), then write summary.json (rliable: IQM "
+        "success AUC with 95% intervals, probabilities of improvement) and the figures; "
+        "finished runs in LOGDIR are skipped, so re-running a killed experiment resumes it.",
         epilog="experiment presets (step budgets): tiny (tests), quick (the main job: scratch, "
         "p2e, lamp on LampReachTarget-v0), small (2 tasks x 3 seeds x 4 arms), grasp "
         "(LampPickUpCup-v0 x 3 seeds x 4 arms), table (scratch on all 8 tasks x 3 seeds), "
@@ -227,7 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
         "the preset's)",
     )  # fmt: skip
     exp.add_argument("--arms", nargs="+", help=f"among {', '.join(ARMS)} (default: the preset's)")
-    exp.add_argument("--seeds", nargs="+", type=run_seed, help="(default: the preset's)")
+    exp.add_argument(
+        "--seeds", nargs="+", type=run_seed,
+        help="the seeds each arm runs, e.g. 0 1 2 (default: the preset's)",
+    )  # fmt: skip
     exp.add_argument(
         "--prompt-styles", nargs="+", type=prompt_style, default=[DEFAULT_PROMPT_STYLE],
         help="Figure 6: e.g. 1 2 6",
