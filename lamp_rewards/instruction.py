@@ -16,13 +16,15 @@ import numpy as np
 from lamp_rewards.models.base import RewardModel
 from lamp_rewards.prompts import DEFAULT_PROMPT_STYLE, PromptSampler
 from lamp_rewards.wrappers import LANG_KEY, instruction_embedding, with_lang_space
+from lamp_rewards.wrappers.inputs import task_prompts
 
 
 class InstructionWrapper(gym.Wrapper):
     """Adds the episode's instruction embedding to observations and ``info["instruction"]``.
 
     ``instruction`` fixes it; otherwise each reset samples one from ``prompt_style`` for the
-    scene's objects (``info["objects"]``), seeded by the reset seed. The observation space
+    scene's objects (``info["objects"]``), seeded by the reset seed; on a downstream task, whose
+    scene lists no objects, from the task's own instructions (as the reward wrappers do). The observation space
     gains ``lang_embedding`` as :func:`~lamp_rewards.wrappers.with_lang_space` says.
     """
 
@@ -37,7 +39,9 @@ class InstructionWrapper(gym.Wrapper):
         if instruction is not None and not instruction.strip():
             raise ValueError("instruction must be a non-empty string")
         self.model = model
-        self.sampler = None if instruction is not None else PromptSampler(style=prompt_style)
+        self.sampler = None
+        if instruction is None:
+            self.sampler = PromptSampler(style=prompt_style, prompts=task_prompts(env, None))
         self.instruction = instruction
         self.observation_space = with_lang_space(env.observation_space, model)
         self._dict_obs = isinstance(env.observation_space, gym.spaces.Dict)

@@ -39,6 +39,7 @@ import numpy as np
 import torch
 
 import lamp_envs
+from lamp_agents.common.runs import read_record
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
 from lamp_agents.mwm.config import MWMConfig
@@ -305,7 +306,12 @@ def diagnose(
     config = checkpoint_config(state)
     if max_episode_steps is not None:
         config = replace(config, max_episode_steps=max_episode_steps)
-    model = load_reward_model() if reward_model is None else reward_model
+    if reward_model is None:  # the one the run embedded its instruction with
+        record = read_record(logdir) or {}
+        reward_model = load_reward_model(
+            record.get("reward_model", "builtin"), record.get("reward_checkpoint"), device=device
+        )
+    model = reward_model
     env_id, instruction = state["env_id"], state["instruction"]
     recorded = expert_episodes(env_id, model, config, instruction, episodes)
     lang_dim = recorded[0][config.lang_key].shape[-1]

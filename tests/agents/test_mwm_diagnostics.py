@@ -64,6 +64,15 @@ def test_a_task_run_is_diagnosed_through_the_cli(tmp_path, capsys):
     assert (logdir / "diagnosis" / "diagnosis.png").stat().st_size > 10_000
     assert main([*argv, "--out", str(tmp_path / "again")]) == 0  # the same figures again
     assert json.loads((tmp_path / "again" / "diagnosis.json").read_text()) == saved
+    # The instruction is embedded by the run's own reward model: one recorded as r3m from a
+    # checkpoint that is gone is named, not replaced by the builtin one.
+    record = json.loads((logdir / "config.json").read_text())
+    gone = str(tmp_path / "r3m_gone.pt")
+    record.update(reward_model="r3m", reward_checkpoint=gone)
+    (logdir / "config.json").write_text(json.dumps(record))
+    with pytest.raises(SystemExit):
+        main(argv)
+    assert gone in capsys.readouterr().err
 
 
 def test_diagnosing_a_pretraining_is_a_clear_error(tmp_path, capsys):

@@ -39,3 +39,11 @@ def test_a_box_observation_is_nested_and_a_blank_instruction_refused(model):
     assert set(obs) == {"state", LANG_KEY}
     with pytest.raises(ValueError, match="non-empty"):
         InstructionWrapper(env, model, "  ")
+
+
+def test_a_task_env_without_an_instruction_samples_the_tasks_own(model):
+    """A downstream task's scene lists no objects for a prompt style to describe: its own
+    instructions are sampled instead, as the reward wrappers do."""
+    env = InstructionWrapper(gym.make("LampPickUpCup-v0", image_size=16), model, prompt_style=2)
+    sampled = {env.reset(seed=k)[1]["instruction"] for k in range(6)}
+    assert sampled <= set(lamp_envs.instructions("LampPickUpCup-v0"))
