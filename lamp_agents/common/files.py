@@ -1,7 +1,8 @@
 """Writing a run's files so that a failed write loses nothing: each file is written to a
 temporary sibling and renamed over the old one only when whole. The CSV files (curves, logs,
 an experiment's results) are all written here: appended a row at a time under a lock
-(:func:`append_rows`), or rewritten whole through :func:`replacing` (:func:`write_rows`).
+(:func:`append_rows`), or rewritten whole through :func:`replacing` (:func:`write_rows`); so
+are the JSON and Markdown files a run or a report writes whole (:func:`write_text`).
 
 A full disk surfaces from NumPy, torch's zip writer or SB3 as an ``OSError`` or a bare
 ``RuntimeError("... file write failed")``; :func:`replacing` turns either into one
@@ -46,6 +47,12 @@ def replacing(path: str | Path, per_process: bool = False) -> Iterator[Path]:
         ) from error
 
 
+def write_text(path: str | Path, text: str) -> None:
+    """Replace ``path`` by a file holding ``text``, atomically (:func:`replacing`)."""
+    with replacing(path) as tmp:
+        tmp.write_text(text)
+
+
 def append_rows(path: Path, columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
     """Append rows (header first if the file is new) under an exclusive lock, flushed at once;
     keys outside ``columns`` are ignored."""
@@ -84,4 +91,4 @@ def _free_bytes(folder: Path) -> int:
     return shutil.disk_usage(folder).free
 
 
-__all__ = ["replacing"]
+__all__ = ["append_rows", "read_rows", "replacing", "write_rows", "write_text"]

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from lamp_agents.common.devices import check_device
-from lamp_agents.common.files import append_rows, read_rows, replacing, write_rows
+from lamp_agents.common.files import append_rows, read_rows, write_rows, write_text
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
 from lamp_envs.seeds import check_run_seed
 
@@ -166,8 +166,8 @@ class OpenRun:
 
     def finish(self, env_steps: int, last_eval: dict[str, float] | None, agent: Any) -> RunResult:
         """Mark the run ended (``done.json``) and return its result."""
-        with replacing(self.logdir / DONE_FILE) as tmp:
-            tmp.write_text(json.dumps({"env_steps": env_steps, "last_eval": last_eval}, indent=2))
+        done = {"env_steps": env_steps, "last_eval": last_eval}
+        write_text(self.logdir / DONE_FILE, json.dumps(done, indent=2))
         return RunResult(self.logdir, env_steps, last_eval, agent)
 
 
@@ -215,8 +215,7 @@ def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
             if any(path.name != LOCK_FILE for path in logdir.iterdir()):
                 raise OtherRun(f"{logdir} holds files but no {CONFIG_FILE} (not a lamp run, "
                                "or an older lamp's): give this run another --logdir")  # fmt: skip
-            with replacing(logdir / CONFIG_FILE) as tmp:
-                tmp.write_text(json.dumps(record, indent=2))
+            write_text(logdir / CONFIG_FILE, json.dumps(record, indent=2))
             try:
                 yield OpenRun(logdir, record, resumed=False, done=None)
             except Exception:
@@ -264,8 +263,7 @@ def extend(logdir: Path, saved: Mapping[str, Any], steps: int) -> dict[str, Any]
     and its ``done.json`` removed, so that the run goes on from its last checkpoint."""
     (logdir / DONE_FILE).unlink(missing_ok=True)  # first: a kill between the two grows it again
     grown = dict(saved) | {"steps": steps}
-    with replacing(logdir / CONFIG_FILE) as tmp:
-        tmp.write_text(json.dumps(grown, indent=2))
+    write_text(logdir / CONFIG_FILE, json.dumps(grown, indent=2))
     return grown
 
 

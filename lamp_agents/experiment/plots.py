@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from lamp_agents.common.files import write_text
 from lamp_agents.common.locks import is_experiment_logdir
 from lamp_agents.experiment.stats import (
     BOOTSTRAP_REPS,
@@ -247,7 +248,7 @@ def report(logdir: str | Path, reps: int = BOOTSTRAP_REPS) -> tuple[str, list[Pa
     summary = summarize(logdir, reps=reps)
     curves = load_curves(logdir)
     table = summary_table(summary)
-    (logdir / TABLE_FILE).write_text(table)
+    write_text(logdir / TABLE_FILE, table)
     files = [logdir / SUMMARY_FILE, logdir / TABLE_FILE, plot_finetune_curves(logdir, curves)]
     files += [*plot_statistics(logdir, curves, reps), plot_arm_scores(logdir, summary)]
     pretrain = plot_pretrain_curves(logdir)

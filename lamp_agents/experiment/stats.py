@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from lamp_agents.common.files import write_text
 from lamp_agents.experiment.grid import ARMS
 from lamp_agents.experiment.storage import RESULTS_FILE, finished_runs, read_rows
 
@@ -136,7 +137,7 @@ def summarize(logdir: str | Path, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> 
         "probability_of_improvement": improvement,
         "bootstrap_reps": reps,
     }
-    (logdir / SUMMARY_FILE).write_text(json.dumps(summary, indent=1) + "\n")
+    write_text(logdir / SUMMARY_FILE, json.dumps(summary, indent=1) + "\n")
     return summary
 
 

@@ -24,8 +24,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-from lamp_agents.common.files import append_rows, read_rows, write_rows
+from lamp_agents.common.files import append_rows, read_rows, write_rows, write_text
 from lamp_agents.common.locks import DONE_FILE, DRIVER_LOCK, RESULTS_FILE, lock
+from lamp_agents.common.runs import MAY_DIFFER
 
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
@@ -79,18 +80,21 @@ def _rewrite_results(logdir: Path, keep: Callable[[dict[str, str]], bool]) -> in
 
 def claim_config(logdir: Path, settings: dict[str, Any]) -> None:
     """Record ``settings`` in ``config.json``, or raise a ValueError naming what differs from
-    the settings its runs were made with (their curves would be mixed)."""
+    the settings its runs were made with (their curves would be mixed). The device may differ,
+    as a run's may (:data:`~lamp_agents.common.runs.MAY_DIFFER`): a grid started on a CPU can
+    go on on a GPU."""
     path = logdir / CONFIG_FILE
     ours = json.loads(json.dumps(settings))  # as it loads back: tuples as lists
     if path.exists():
         saved = json.loads(path.read_text())
-        changed = sorted(k for k in saved.keys() | ours.keys() if saved.get(k) != ours.get(k))
+        keys = (saved.keys() | ours.keys()) - set(MAY_DIFFER)
+        changed = sorted(k for k in keys if saved.get(k) != ours.get(k))
         if changed:
             raise ValueError(
                 f"{logdir} holds runs of another configuration ({', '.join(changed)} differ, see "
                 f"{path}); pass another --logdir"
             )
-    path.write_text(json.dumps(ours, indent=1) + "\n")
+    write_text(path, json.dumps(ours, indent=1) + "\n")
 
 
 @contextmanager

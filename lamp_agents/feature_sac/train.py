@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 import lamp_envs
 from lamp_agents.common.devices import check_device
-from lamp_agents.common.files import replacing
+from lamp_agents.common.files import write_text
 from lamp_agents.common.runs import (
     EVAL_EVERY,
     OpenRun,
@@ -203,8 +203,7 @@ def train_from_scratch(
             demo_venv = make_task_venv(env_id, config, models, demonstration_seed(seed), 1)
             horizon = -(-config.max_episode_steps // config.action_repeat)
             made = add_demonstrations(agent, demo_venv, config.demo_episodes, horizon)
-            with replacing(run.logdir / DEMONSTRATIONS_FILE) as tmp:
-                tmp.write_text(json.dumps(asdict(made), indent=2))
+            write_text(run.logdir / DEMONSTRATIONS_FILE, json.dumps(asdict(made), indent=2))
             if progress:
                 tqdm.write(made.line())
         return learn(agent, run, eval_venv, config.eval_episodes, steps, eval_every,

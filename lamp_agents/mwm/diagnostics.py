@@ -39,6 +39,7 @@ import numpy as np
 import torch
 
 import lamp_envs
+from lamp_agents.common.files import write_text
 from lamp_agents.common.runs import read_record
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
@@ -368,7 +369,7 @@ def save(diagnosis: Diagnosis, out: str | Path) -> list[Path]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     data = asdict(diagnosis)
-    (out / "diagnosis.json").write_text(json.dumps(data, indent=1) + "\n")
+    write_text(out / "diagnosis.json", json.dumps(data, indent=1) + "\n")
     episode = diagnosis.curves["episode"]
     fig, axes = plt.subplots(1, 5, figsize=(22, 4))
     axes[0].plot(episode["reward"], label="env reward")

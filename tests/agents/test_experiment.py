@@ -18,6 +18,7 @@ from lamp_agents.cli import build_parser, main
 from lamp_agents.experiment import ARMS, TASK_IDS, get_preset, make_grid
 from lamp_agents.experiment.grid import start_order
 from lamp_agents.experiment.report import render
+from lamp_agents.experiment.storage import claim_config
 from tests.agents.grid_helpers import (
     ARGS,
     FEW_REPS,
@@ -353,6 +354,15 @@ def test_a_logdir_refuses_another_configuration(logdir, capsys):
     assert exit_info.value.code == 2
     assert "another configuration (finetune_steps differ" in capsys.readouterr().err
     assert (logdir / "results.csv").read_text() == before
+
+
+def test_a_logdir_may_go_on_on_another_device_but_not_with_other_budgets(tmp_path):
+    """As a run may resume elsewhere, a grid started on a CPU may go on on a GPU."""
+    claim_config(tmp_path, {"finetune_steps": 100, "device": "cpu"})
+    claim_config(tmp_path, {"finetune_steps": 100, "device": "cuda"})
+    assert json.loads((tmp_path / "config.json").read_text())["device"] == "cuda"
+    with pytest.raises(ValueError, match=r"\(finetune_steps differ"):
+        claim_config(tmp_path, {"finetune_steps": 200, "device": "cuda"})
 
 
 def test_quick_preset_is_the_default():
