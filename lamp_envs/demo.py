@@ -20,6 +20,7 @@ from PIL import Image, ImageDraw
 from tqdm import tqdm
 
 import lamp_envs
+from lamp_envs.arguments import positive_int
 
 
 def expert_episode(env: gym.Env, seed: int, until_success: bool = False) -> tuple[bool, int]:
@@ -110,13 +111,17 @@ def write_table(rows: list[dict], out: str) -> str:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="lamp_demo", help="output folder")
-    parser.add_argument("--episodes", type=int, default=10, help="expert episodes per env")
-    parser.add_argument("--envs", nargs="*", default=list(lamp_envs.ENV_IDS), help="env ids")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=10, help="expert episodes per env (default 10)"
+    )
+    parser.add_argument(
+        "--envs", nargs="+", default=list(lamp_envs.ENV_IDS), help="env ids (default: all)"
+    )
     args = parser.parse_args(argv)
-    os.makedirs(args.out, exist_ok=True)
     unknown = sorted(set(args.envs) - set(lamp_envs.ENV_IDS))
     if unknown:
         parser.error(f"unknown env ids {unknown}; valid: {list(lamp_envs.ENV_IDS)}")
+    os.makedirs(args.out, exist_ok=True)
     scene_grid(args.envs).save(os.path.join(args.out, "scenes.png"))
     with tqdm(total=args.episodes * len(args.envs), desc="expert episodes") as progress:
         rows = [expert_success_rate(e, args.episodes, progress=progress) for e in args.envs]

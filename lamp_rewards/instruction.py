@@ -24,8 +24,9 @@ class InstructionWrapper(gym.Wrapper):
 
     ``instruction`` fixes it; otherwise each reset samples one from ``prompt_style`` for the
     scene's objects (``info["objects"]``), seeded by the reset seed; on a downstream task, whose
-    scene lists no objects, from the task's own instructions (as the reward wrappers do). The observation space
-    gains ``lang_embedding`` as :func:`~lamp_rewards.wrappers.with_lang_space` says.
+    scene lists no objects, from the task's own instructions (as the reward wrappers do). The
+    observation space gains ``lang_embedding`` as :func:`~lamp_rewards.wrappers.with_lang_space`
+    says.
     """
 
     def __init__(

@@ -5,30 +5,9 @@ from __future__ import annotations
 
 import argparse
 
+from lamp_envs.arguments import non_negative_int, positive_int
 from lamp_envs.seeds import check_run_seed
 from lamp_rewards import PROMPT_STYLES
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer > 0 (a step budget, an episode length, an interval)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    """argparse type: an integer >= 0 (a count that may be zero)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
 
 
 def run_seed(text: str) -> int:

@@ -31,6 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 import lamp_envs
+from lamp_envs.arguments import non_negative_int, positive_int
 from lamp_envs.seeds import check_run_seed, reward_data_eval_seed, reward_data_seed
 from lamp_rewards.prompts import RELEVANT_VERBS, SYNONYMS, fill_template
 
@@ -247,11 +248,20 @@ def generate(
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, help="folder for the .npz shards")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--episodes-per-task", type=int, default=60, help="expert episodes")
-    parser.add_argument("--random-per-task", type=int, default=25, help="random-action episodes")
     parser.add_argument(
-        "--pretrain-episodes", type=int, default=120, help="LampPretrain experts (and 1/3 random)"
+        "--seed", type=non_negative_int, default=0, help="the data's run seed (default 0)"
+    )
+    parser.add_argument(
+        "--episodes-per-task", type=positive_int, default=60, help="expert episodes"
+    )
+    parser.add_argument(
+        "--random-per-task", type=non_negative_int, default=25, help="random-action episodes"
+    )
+    parser.add_argument(
+        "--pretrain-episodes",
+        type=non_negative_int,
+        default=120,
+        help="LampPretrain experts (and 1/3 random)",
     )
     args = parser.parse_args(argv)
     start = time.perf_counter()

@@ -28,6 +28,7 @@ import torch
 from scipy.stats import spearmanr
 from tqdm import tqdm
 
+from lamp_envs.arguments import positive_int
 from lamp_rewards.builtin.data import DOWNSTREAM_IDS, eval_seed, rollout
 from lamp_rewards.models import RewardModel, load_reward_model
 
@@ -160,9 +161,11 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default="builtin", help="registered reward model name")
     parser.add_argument("--checkpoint", default=None, help="its local checkpoint (if it needs one)")
-    parser.add_argument("--episodes", type=int, default=10, help="held-out episodes per task")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=10, help="held-out episodes per task"
+    )
     parser.add_argument("--out", default="builtin_eval", help="folder for the table and figure")
-    parser.add_argument("--device", default=None)
+    parser.add_argument("--device", default=None, help="torch device (default: a GPU if any)")
     args = parser.parse_args(argv)
     model = load_reward_model(args.model, args.checkpoint, device=args.device)
     tasks = collect(args.episodes, DOWNSTREAM_IDS)

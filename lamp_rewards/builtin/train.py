@@ -33,6 +33,7 @@ import torch
 from torch.nn import functional
 from tqdm import tqdm
 
+from lamp_envs.arguments import non_negative_int, positive_int
 from lamp_rewards.builtin.data import PRETRAIN_ID, Episode, load_shards
 from lamp_rewards.models.builtin import DEFAULT_CONFIG, BuiltinNet, MiniLM, save_checkpoint
 from lamp_rewards.models.precision import bf16_pays
@@ -254,10 +255,24 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True, help="folder of .npz shards (builtin.data)")
     parser.add_argument("--out", required=True, help="checkpoint to write (model.pt)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--steps", type=int, default=TrainConfig.steps)
-    parser.add_argument("--batch", type=int, default=TrainConfig.batch)
-    parser.add_argument("--lr", type=float, default=TrainConfig.lr)
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="the training's seed (default 0)"
+    )
+    parser.add_argument(
+        "--steps",
+        type=positive_int,
+        default=TrainConfig.steps,
+        help="gradient steps (default %(default)s)",
+    )
+    parser.add_argument(
+        "--batch",
+        type=positive_int,
+        default=TrainConfig.batch,
+        help="batch size (default %(default)s)",
+    )
+    parser.add_argument(
+        "--lr", type=float, default=TrainConfig.lr, help="Adam learning rate (default %(default)s)"
+    )
     args = parser.parse_args(argv)
     config = TrainConfig(steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed)
     metadata = train(args.data, args.out, config)
