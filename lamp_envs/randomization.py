@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from lamp_envs.cache import write_atomically
 from lamp_envs.textures import TEXTURE_KINDS, procedural_texture
 
 SURFACES: tuple[str, ...] = ("table", "walls", "floor")
@@ -166,14 +167,7 @@ class TextureBank:
             digest = hashlib.sha1(img.tobytes() + repr(img.shape).encode()).hexdigest()[:20]
             target = self.cache_dir / f"{digest}.png"
             if not target.exists():
-                fd, tmp = tempfile.mkstemp(dir=self.cache_dir, suffix=".png.tmp")
-                try:
-                    with os.fdopen(fd, "wb") as f:
-                        Image.fromarray(img).save(f, format="PNG")
-                    os.replace(tmp, target)
-                except BaseException:
-                    Path(tmp).unlink(missing_ok=True)
-                    raise
+                write_atomically(target, lambda f: Image.fromarray(img).save(f, format="PNG"))
             self._paths[index] = str(target)
         return self._paths[index]
 

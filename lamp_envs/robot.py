@@ -14,12 +14,12 @@ from __future__ import annotations
 import functools
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet_data
 
+from lamp_envs.cache import cached_text
 from lamp_envs.sim import Simulator
 
 ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
@@ -74,11 +74,7 @@ def lowpoly_urdf() -> str:
     text = text.replace("package://meshes/", os.path.join(root, "meshes") + "/")
     # Light grey links and dark fingers read better than pure white on bright textures.
     text = re.sub(r'<color rgba="[^"]*"/>', '<color rgba="0.85 0.85 0.88 1"/>', text)
-    folder = tempfile.mkdtemp(prefix="lamp_panda_")
-    path = os.path.join(folder, "panda_lowpoly.urdf")
-    with open(path, "w") as f:
-        f.write(text)
-    return path
+    return str(cached_text("urdf", text, ".urdf"))
 
 
 class Panda:

@@ -2,20 +2,18 @@
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import os
-import sys
 import tempfile
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pybullet
 import trimesh
 
-from lamp_envs.cache import cache_dir
+from lamp_envs.cache import cache_dir, write_atomically
 from lamp_envs.objects.instance import (
     _CACHE_VERSION,
     MAX_VISUAL_FACES,
@@ -26,6 +24,7 @@ from lamp_envs.objects.instance import (
     _finish,
 )
 from lamp_envs.objects.primitives import _X, _hull
+from lamp_envs.quiet import quiet_fds
 
 
 def _layout_error(root: Path, problem: str) -> ValueError:
@@ -86,20 +85,6 @@ def _read_obj_objects(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(np.array(vertices)[idx], np.empty((0, 3))) for idx, _ in objects if idx]
 
 
-@contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence C-level stdout (V-HACD prints its progress there, not to its log file)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 def _decompose_vhacd(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     # V-HACD crawls (seconds instead of a fraction) when faces lie on its voxel grid, as a flat
     # bottom at the bounding box always does: decompose a slightly turned copy, turn pieces back.
@@ -107,7 +92,7 @@ def _decompose_vhacd(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     with tempfile.TemporaryDirectory() as tmp:
         src, dst, log = (Path(tmp) / name for name in ("in.obj", "out.obj", "log.txt"))
         mesh.copy().apply_transform(turn).export(src)
-        with _quiet_stdout():
+        with quiet_fds((1,)):  # V-HACD prints to stdout, not its log file
             pybullet.vhacd(str(src), str(dst), str(log), resolution=50000)
         pieces = _convex_pieces(_read_obj_objects(dst))
     return [piece.apply_transform(np.linalg.inv(turn)) for piece in pieces]
@@ -170,10 +155,7 @@ def _processed_shapenet(path: Path, root: Path) -> tuple[trimesh.Trimesh, list[t
         raise _layout_error(root, f"mesh {str(path)!r} has no triangles")
     mesh = _normalise_shapenet(mesh)
     visual, parts = _low_poly(mesh), _decompose(mesh)
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=cache.parent, suffix=".npz", delete=False) as tmp:
-        np.savez(tmp, **_pack([visual] + parts))
-    os.replace(tmp.name, cache)  # atomic: parallel workers never read half a file
+    write_atomically(cache, lambda file: np.savez(file, **_pack([visual] + parts)))
     return visual, parts
 
 

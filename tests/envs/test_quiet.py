@@ -33,3 +33,19 @@ def test_quiet_import_silences_only_the_import():
 
 def test_quiet_import_returns_the_module():
     assert quiet_import("json") is sys.modules["json"]
+
+
+def test_quiet_fds_silences_c_stdout_only_meanwhile():
+    """C-level printf output buffered inside the block is dropped, stderr is kept (V-HACD)."""
+    code = (
+        "import ctypes, os\n"
+        "from lamp_envs.quiet import quiet_fds\n"
+        "libc = ctypes.CDLL(None)\n"
+        "with quiet_fds((1,)):\n"
+        "    libc.printf(b'c inside\\n')\n"
+        "    os.write(2, b'err inside\\n')\n"
+        "print('after', flush=True)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0
+    assert result.stdout == "after\n" and result.stderr == "err inside\n"
