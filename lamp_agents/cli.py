@@ -84,6 +84,8 @@ def _diagnose(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     return 0
 
 
+# Written out, not built from the registry: that would import every agent on ``lamp --help``;
+# a test checks it against each agent's PRESETS.
 AGENT_PRESETS = (
     "agent presets (network sizes and schedule; --set FIELD=VALUE changes any field): "
     "feature-sac: default (its default), tiny; mwm: small (its default), small-features, "
@@ -146,8 +148,10 @@ def _other_agent_hint(args: argparse.Namespace) -> str:
     return ""
 
 
-def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
-    """What every agent command takes: the agent, its config, the run's settings."""
+def _run_arguments(parser: argparse.ArgumentParser, steps: int, finetune: bool = False) -> None:
+    """What every agent command takes: the agent, its config, the run's settings. Finetuning
+    takes its config and language model from the pretraining: there ``--preset`` and another
+    ``--reward-model`` are refused with a reason, and left out of the help."""
     from lamp_rewards import MODEL_LOADERS
 
     parser.add_argument(
@@ -155,7 +159,8 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
         help=f"the agent (default: {DEFAULT_AGENT}): "
         + "; ".join(f"{a.name}, {a.summary}" for a in AGENTS.values()),
     )  # fmt: skip
-    parser.add_argument("--preset", help="the agent's preset (see below)")
+    hidden = argparse.SUPPRESS
+    parser.add_argument("--preset", help=hidden if finetune else "the agent's preset (see below)")
     parser.add_argument(
         "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override config fields"
     )
@@ -172,19 +177,25 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int) -> None:
         "--reward-model",
         default="builtin",
         choices=sorted(MODEL_LOADERS),
-        help="the VLM that rewards pretraining and embeds instructions",
+        help=hidden if finetune else "the VLM that rewards pretraining and embeds instructions",
     )
-    parser.add_argument("--reward-checkpoint", help="local weights for r3m / clip-zest / video")
+    parser.add_argument(
+        "--reward-checkpoint",
+        help=hidden if finetune else "local weights for r3m / clip-zest / video",
+    )
+    episode = "the pretraining's" if finetune else "the env's 150"
     parser.add_argument(
         "--max-episode-steps", type=positive_int,
-        help="env steps per episode, the env's 150 unless given (--set max_episode_steps=N)",
+        help=f"env steps per episode, {episode} unless given (--set max_episode_steps=N)",
     )  # fmt: skip
     parser.add_argument(
         "--eval-every", type=positive_int, default=EVAL_EVERY,
         help="env steps between two greedy evaluations (each also saves the checkpoint; the "
         "run's end is evaluated too; default %(default)s)",
     )  # fmt: skip
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (nor its evaluation lines)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,9 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lamp",
         description="LAMP agents: training, pretraining and finetuning (feature-SAC, the "
         "default, MWM or PPO: the same commands and flags for each), the pretraining "
-        "comparison and its plots. Re-running a train / pretrain / finetune command resumes "
-        "a killed run and does nothing for a finished one; the same --logdir with other "
-        "settings is refused, naming them.",
+        "comparison and its plots, and an MWM run's diagnosis. Re-running a train / "
+        "pretrain / finetune command resumes a killed run and does nothing for a finished "
+        "one; the same --logdir with other settings is refused, naming them.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -307,7 +318,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     diag.add_argument("logdir", help="the run's folder")
     diag.add_argument("--episodes", type=positive_int, default=5, help="expert episodes")
-    diag.add_argument("--max-episode-steps", type=positive_int, help="override the env's 150")
+    diag.add_argument(
+        "--max-episode-steps", type=positive_int,
+        help="env steps per expert episode (default: the run's own)",
+    )  # fmt: skip
     diag.add_argument("--out", help="the folder for the files (default: LOGDIR/diagnosis)")
     diag.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, ...")
     diag.set_defaults(handler=lambda args: _diagnose(args, diag))
@@ -331,7 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
         "feature-sac and ppo pretrain on LampPretrain-v0 only; mwm on any lamp env.",
         epilog=AGENT_PRESETS,
     )
-    pre.add_argument("--env", default=PRETRAIN_ENV_ID)
+    pre.add_argument(
+        "--env", default=PRETRAIN_ENV_ID,
+        help=f"the pretraining env (default {PRETRAIN_ENV_ID}; mwm: any lamp env)",
+    )  # fmt: skip
     pre.add_argument(
         "--prompt-style", type=prompt_style, default=DEFAULT_PROMPT_STYLE,
         help="the paper's style 1-6",
@@ -345,8 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
         "becomes what finetune_critic names (feature-sac: fresh, re-initialised, by default; "
         "ppo: probe; =probe is the paper's linear probe, =bodies trains the pretrained body "
         "under a fresh head). MWM follows the paper: its critic is linear-probed on the world "
-        "model's latent. The networks' sizes are the checkpoint's.",
-        epilog=AGENT_PRESETS,
+        "model's latent. The networks' sizes, the config (--set changes a field) and the "
+        "language model that embeds the instruction are the pretraining's.",
     )
     fin.add_argument(
         "--checkpoint", required=True,
@@ -358,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--tune-instruction", type=non_negative_int, default=0, metavar="N",
         help="pick the best zero-shot of the task's first N instructions (feature-sac, mwm)",
     )  # fmt: skip
-    _run_arguments(fin, steps=20_000)
+    _run_arguments(fin, steps=20_000, finetune=True)
     for name, command in (("train", train), ("pretrain", pre), ("finetune", fin)):
         command.set_defaults(handler=_agent_command(name, command))
     return parser

@@ -68,3 +68,22 @@ def test_a_field_set_twice_is_refused(tmp_path, capsys) -> None:
     err = refused([*argv, "--set", "gamma=0.9", "batch_size=64", "gamma=0.95"], capsys)
     assert "--set gives gamma twice ('gamma=0.9', 'gamma=0.95')" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_the_presets_line_of_the_help_names_every_agents_presets() -> None:
+    from lamp_agents.cli import AGENT_PRESETS
+
+    for name, agent in AGENTS.items():
+        api = agent.api()
+        named = sorted(api.PRESETS, key=lambda p: p != api.DEFAULT_PRESET)
+        listed = [p.replace(" (its default)", "") for p in
+                  AGENT_PRESETS.split(f"{name}: ")[1].split(";")[0].split(", ")]  # fmt: skip
+        assert sorted(listed) == sorted(named) and listed[0] == api.DEFAULT_PRESET, name
+
+
+def test_finetune_help_leaves_out_what_finetuning_takes_from_its_pretraining(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["finetune", "--help"])
+    usage = capsys.readouterr().out
+    assert "--preset" not in usage and "--reward-model" not in usage
+    assert "agent presets" not in usage
