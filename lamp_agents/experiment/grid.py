@@ -9,11 +9,12 @@ Arms (the paper's Figure 5 and its baselines):
     vlm      pretrained on the VLM's language reward only                    (alpha = 0)
 
 A pretrained arm is finetuned on the task's instruction with its agent's finetuning protocol
-(``finetune_critic``: feature-SAC re-initialises its critics, as measured best; MWM keeps the
-paper's linear probe). Ablation grids repeat the pretrained arms for other prompt styles
-(Figure 6) or reward models (Figure 7), and the ``lamp`` arm for other weights alpha (the
-paper's alpha ablation; ``p2e`` and ``vlm`` are its ends, alpha 1 and 0); their runs are
-labelled ``lamp@style6``, ``lamp@r3m``, ``lamp@alpha0.5``, ...
+(``finetune_critic``: feature-SAC re-initialises its critics, the choice of
+docs/results/finetune_protocols.md; MWM keeps the paper's linear probe). Ablation grids repeat
+the pretrained arms for other prompt styles (Figure 6) or reward models (Figure 7), and the
+``lamp`` arm for other weights alpha (the paper's alpha ablation; ``p2e`` and ``vlm`` are its
+ends, alpha 1 and 0); their runs are labelled ``lamp@style6``, ``lamp@r3m``,
+``lamp@alpha0.5``, ...
 
 An experiment preset is a BUDGET (steps, evaluations, the default grid); the agent's own sizes
 and schedule are its config preset (``agent_preset``, e.g. feature-SAC's ``default``).
@@ -97,9 +98,8 @@ PRESETS: dict[str, ExperimentConfig] = {
         name="small", pretrain_steps=3_000, finetune_steps=8_000, eval_every=2_000,
         tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
     ),
-    # The paper's ablation task, where the agent learns the grasp from scratch in about 20k steps:
-    # 9 pretrainings and 12 finetunings, sized for 2 workers in under 3 hours
-    # (docs/results/grasp_experiment.md).
+    # The paper's ablation task: 9 pretrainings, 9 finetunings and 3 scratch runs, sized for 2
+    # workers on 2 cores (its run and timings: docs/results/grasp_experiment.md).
     "grasp": ExperimentConfig(
         name="grasp", pretrain_steps=3_000, finetune_steps=20_000, eval_every=5_000,
         tasks=("LampPickUpCup-v0",), seeds=(0, 1, 2),
@@ -254,9 +254,9 @@ def start_order(
 ) -> list[Pretraining | Run]:
     """The order the first jobs start in: the pretrainings and the runs that need none,
     alternately. Pretrainings first would leave the runs that need none waiting behind them,
-    then queued with the pretrained runs: the ``quick`` grid (two pretrainings, three
-    finetunings, two workers) ended with its last finetuning alone on one core. Alternating, one
-    worker trains scratch while the other pretrains."""
+    then queued with the pretrained runs, so that a small grid such as ``quick`` (two
+    pretrainings, three finetunings, two workers) ends with one finetuning alone on one worker.
+    Alternating, one worker trains scratch while the other pretrains."""
     order: list[Pretraining | Run] = []
     for pair in zip_longest(pretrainings, ready):
         order += [what for what in pair if what is not None]

@@ -53,8 +53,8 @@ class FeatureSACConfig(SideBySideEvaluation):
     alpha: float = 0.9  # r = alpha * r_novelty + (1 - alpha) * r_LAMP
     # Finetuning: what the pretrained critics become (FINETUNE_CRITICS; the actor is always kept
     # and trained), and how many critic-only updates come before the first actor update. The
-    # default finetuned as well as any protocol and better than the probe, side by side (the
-    # docs' finetuning-protocols page); "probe" is the paper's.
+    # default is the winner of the side-by-side comparison in docs/results/finetune_protocols.md;
+    # "probe" is the paper's.
     finetune_critic: str = "fresh"
     critic_warmup: int = 0
     # An optional mode outside the LAMP protocol (lamp_agents.feature_sac.demonstrations):

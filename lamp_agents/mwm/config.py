@@ -119,8 +119,8 @@ class MWMConfig(SideBySideEvaluation):
     vectorized_ensemble: bool = True
     # Big batches in chunks on a CPU (``lamp_agents.common.nets.chunked``; 0 = all at once): frames
     # for the ViTs (MAE steps as accumulated micro-batches), start states for the imagined
-    # rollouts' heads and Plan2Explore ensemble. The same update, cut up, because on a CPU fresh
-    # GB-sized temporaries cost more in page faults than in arithmetic (benchmarks/agent_speed.py).
+    # rollouts' heads and Plan2Explore ensemble. The same update, cut up, so that no GB-sized
+    # temporary is allocated fresh (page faults) on a CPU; benchmarks/agent_speed.py times it.
     frame_chunk: int = 64
     imag_chunk: int = 128
     compile: bool = False  # torch.compile the big networks (for a GPU)

@@ -88,8 +88,8 @@ def _write_parts_obj(parts: Sequence[trimesh.Trimesh]) -> Path:
 def _write_visual_obj(mesh: trimesh.Trimesh) -> Path:
     """The visual mesh as an OBJ with one normal per face (crisp low-poly shading).
 
-    A file, not vertex lists (see :mod:`lamp_envs.cache`): the lists leaked about 0.7 MiB per
-    ``LampPretrain-v0`` env.
+    A file, not vertex lists (see :mod:`lamp_envs.cache`): pybullet keeps vertex lists for the
+    life of the process, so every env built would grow it.
     """
     flat = mesh.copy()
     flat.unmerge_vertices()
