@@ -16,12 +16,11 @@ from typing import Any
 
 from lamp_agents.common.registry import get_agent
 from lamp_agents.common.runs import RunResult, read_record
-from lamp_agents.common.settings import parse_assignments
 
 
 def overrides(args: argparse.Namespace) -> dict[str, Any]:
     """``--set`` fields, and ``--max-episode-steps`` (every agent's config field)."""
-    values = parse_assignments(get_agent(args.agent).config_class(), args.set)
+    values = get_agent(args.agent).overrides(args.set)
     if args.max_episode_steps is not None:
         if values.get("max_episode_steps", args.max_episode_steps) != args.max_episode_steps:
             raise ValueError("--max-episode-steps and --set max_episode_steps disagree: give one")

@@ -18,8 +18,10 @@ Each run keeps the run contract of :mod:`lamp_agents.common.runs`.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,12 @@ class Agent:
     def config_class(self) -> type:
         api = self.api()
         return type(api.PRESETS[api.DEFAULT_PRESET])
+
+    def overrides(self, assignments: Sequence[str]) -> dict[str, Any]:
+        """``--set FIELD=VALUE`` items checked against this agent's config dataclass."""
+        from lamp_agents.common.settings import parse_assignments
+
+        return parse_assignments(self.config_class(), assignments)
 
 
 AGENTS: dict[str, Agent] = {

@@ -1,7 +1,8 @@
 """Episode videos of any policy: roll one episode out, collect ``render()`` frames, write a GIF.
 
-Independent of the agent library (a policy is just ``obs -> action``), so the SB3 experiment and
-the world-model agent's evaluation videos share it. Animated GIF through Pillow, a dependency
+Independent of the agent library (a policy is just ``obs -> action``): :func:`record_episode`
+films any policy from a script, and the world-model agent writes its evaluation videos with
+:func:`save_gif`. Animated GIF through Pillow, a dependency
 already, instead of an MP4 encoder (imageio / ffmpeg) that would be a new heavy one.
 """
 

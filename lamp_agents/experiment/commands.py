@@ -13,6 +13,7 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
+from lamp_agents.common.registry import get_agent
 from lamp_agents.experiment.grid import default_logdir
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
 
@@ -34,7 +35,6 @@ def experiment(args: argparse.Namespace) -> int:
     """Run the grid's unfinished units, then draw the experiment's summary and figures."""
     from lamp_agents.experiment.driver import run_experiment
     from lamp_agents.experiment.grid import get_preset
-    from lamp_agents.experiment.runners import agent_overrides
 
     config = get_preset(
         args.preset,
@@ -46,7 +46,7 @@ def experiment(args: argparse.Namespace) -> int:
     done = run_experiment(
         config,
         agent=args.agent,
-        agent_overrides=agent_overrides(args.agent, args.set),
+        agent_overrides=get_agent(args.agent).overrides(args.set),
         arms=args.arms,
         tasks=args.tasks,
         seeds=args.seeds,

@@ -82,15 +82,4 @@ class AgentRunner:
             )  # fmt: skip
 
 
-def agent_overrides(name: str, assignments: Sequence[str]) -> dict[str, Any]:
-    """``--set FIELD=VALUE`` items checked against the agent's config dataclass."""
-    from lamp_agents.common.settings import parse_assignments
-
-    return parse_assignments(get_agent(name).config_class(), assignments)
-
-
-def make_runner(name: str, config: ExperimentConfig, **kwargs: Any) -> AgentRunner:
-    return AgentRunner(name, config, **kwargs)
-
-
-__all__ = ["AgentRunner", "agent_overrides", "make_runner"]
+__all__ = ["AgentRunner"]

@@ -23,7 +23,7 @@ from typing import Any
 
 from lamp_agents.common.runs import CURVE_FILE, OtherRun, read_curve
 from lamp_agents.experiment.grid import ExperimentConfig, Pretraining, Run
-from lamp_agents.experiment.runners import make_runner
+from lamp_agents.experiment.runners import AgentRunner
 from lamp_agents.experiment.storage import record_run
 
 PRETRAINED_MARK = "DONE"  # written into a pretraining's folder once it has ended
@@ -44,8 +44,8 @@ class AgentSpec:
     tune_instruction: int = 0
     device: str = "cpu"
 
-    def runner(self) -> Any:
-        return make_runner(
+    def runner(self) -> AgentRunner:
+        return AgentRunner(
             self.name, self.config, overrides=self.overrides,
             reward_checkpoints=self.reward_checkpoints, tune_instruction=self.tune_instruction,
             device=self.device,

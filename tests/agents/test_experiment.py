@@ -309,7 +309,7 @@ def test_grid_counts_each_run_once_and_names_the_valid_arms():
 
 
 def test_an_alpha_ablation_varies_the_lamp_arm_and_its_pretrainings_use_it(monkeypatch):
-    from lamp_agents.experiment.runners import make_runner
+    from lamp_agents.experiment.runners import AgentRunner
 
     grid = make_grid(["scratch", "p2e", "lamp"], [TASK], [0], alphas=[0.5, 0.9, 0.5])
     assert [r.label for r in grid] == ["scratch", "p2e", "lamp@alpha0.5", "lamp"]
@@ -319,7 +319,7 @@ def test_an_alpha_ablation_varies_the_lamp_arm_and_its_pretrainings_use_it(monke
     with pytest.raises(ValueError, match="alphas vary the lamp arm, which this grid does not"):
         make_grid(["scratch", "p2e"], [TASK], [0], alphas=[0.5])
 
-    runner = make_runner("feature-sac", get_preset("tiny"), overrides={}, reward_checkpoints={})
+    runner = AgentRunner("feature-sac", get_preset("tiny"), overrides={}, reward_checkpoints={})
     used = []
     monkeypatch.setattr(runner.api, "pretrain", lambda env, folder, steps, config, **_: used.append(
         (folder, config.alpha, config.novelty)))  # fmt: skip
