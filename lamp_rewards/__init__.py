@@ -23,6 +23,7 @@ from lamp_rewards.wrappers import (
     check_reward_mode,
     instruction_embedding,
     relabel_episode,
+    with_lang,
     with_lang_space,
 )
 
@@ -49,5 +50,6 @@ __all__ = [
     "instruction_embedding",
     "load_reward_model",
     "relabel_episode",
+    "with_lang",
     "with_lang_space",
 ]

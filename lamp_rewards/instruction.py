@@ -15,7 +15,7 @@ import numpy as np
 
 from lamp_rewards.models.base import RewardModel
 from lamp_rewards.prompts import DEFAULT_PROMPT_STYLE, PromptSampler
-from lamp_rewards.wrappers import LANG_KEY, instruction_embedding, with_lang_space
+from lamp_rewards.wrappers import instruction_embedding, with_lang, with_lang_space
 from lamp_rewards.wrappers.inputs import task_prompts
 
 
@@ -69,10 +69,7 @@ class InstructionWrapper(gym.Wrapper):
         return self._observation(obs), reward, terminated, truncated, info
 
     def _observation(self, obs: Any) -> dict:
-        embedding = self.embedding(self.instruction).copy()
-        if self._dict_obs:
-            return {**obs, LANG_KEY: embedding}
-        return {"observation": obs, LANG_KEY: embedding}
+        return with_lang(obs, self.embedding(self.instruction).copy(), self._dict_obs)
 
 
 __all__ = ["InstructionWrapper"]

@@ -32,13 +32,13 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 from lamp_agents.sb3.terminal import TERMINAL_KEY, map_terminal_observations
 from lamp_rewards import (
     DEFAULT_PROMPT_STYLE,
-    LANG_KEY,
     EpisodeScorer,
     FrameSource,
     LanguageReward,
     Prompts,
     RewardModel,
     check_frame,
+    with_lang,
     with_lang_space,
 )
 
@@ -169,11 +169,8 @@ class LanguageRewardVecWrapper(VecEnvWrapper):
         return check_frame(terminal, TERMINAL_KEY)
 
     def _with_embedding(self, obs: Any, embedding: np.ndarray) -> dict[str, Any]:
-        """One observation (or a batch, with ``embedding`` ``[n, D]``) with its embedding: a
-        Dict observation gains the key, any other becomes ``{"observation": ..., LANG_KEY}``."""
-        if self._dict_obs:
-            return {**obs, LANG_KEY: embedding}
-        return {"observation": obs, LANG_KEY: embedding}
+        """One observation (or a batch, with ``embedding`` ``[n, D]``) with its embedding."""
+        return with_lang(obs, embedding, self._dict_obs)
 
     def _embed_terminals(self, indices: np.ndarray, terminals: list[Any]) -> list[dict]:
         return [

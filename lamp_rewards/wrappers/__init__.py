@@ -40,6 +40,7 @@ from lamp_rewards.wrappers.inputs import (
     check_frame,
     check_reward_mode,
     instruction_embedding,
+    with_lang,
     with_lang_space,
 )
 from lamp_rewards.wrappers.relabel import relabel_episode
@@ -60,5 +61,6 @@ __all__ = [
     "check_reward_mode",
     "instruction_embedding",
     "relabel_episode",
+    "with_lang",
     "with_lang_space",
 ]

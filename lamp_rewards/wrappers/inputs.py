@@ -154,6 +154,15 @@ def with_lang_space(space: spaces.Space, model: RewardModel) -> spaces.Dict:
     return spaces.Dict({"observation": space, LANG_KEY: lang})
 
 
+def with_lang(obs: Any, embedding: np.ndarray, dict_obs: bool) -> dict[str, Any]:
+    """An observation (or a batch, with ``embedding`` ``[n, D]``) in :func:`with_lang_space`'s
+    layout: a Dict observation gains ``lang_embedding``, any other is nested as
+    ``observation``."""
+    if dict_obs:
+        return {**obs, LANG_KEY: embedding}
+    return {"observation": obs, LANG_KEY: embedding}
+
+
 def task_prompts(env: gym.Env | VectorEnv, prompts: Prompts) -> Prompts:
     """``prompts``, or on a lamp downstream task given none, the task's own instructions: task
     envs report no ``info["objects"]`` for the paper's prompt styles to describe."""

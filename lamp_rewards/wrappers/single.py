@@ -14,11 +14,11 @@ from lamp_rewards.models.base import RewardModel
 from lamp_rewards.prompts import DEFAULT_PROMPT_STYLE
 from lamp_rewards.running_stats import RunningMeanStd
 from lamp_rewards.wrappers.inputs import (
-    LANG_KEY,
     FrameSource,
     Prompts,
     _prompt_rng,
     task_prompts,
+    with_lang,
     with_lang_space,
 )
 from lamp_rewards.wrappers.scoring import EpisodeScorer, LanguageReward
@@ -139,7 +139,5 @@ class LanguageRewardWrapper(gym.Wrapper, RecordConstructorArgs):
         return self._observation(obs), reward, terminated, truncated, info
 
     def _observation(self, obs: Any) -> dict[str, Any]:
-        embedding = self._episode.embedding.copy()  # a fresh array per step, never shared
-        if self._dict_obs:
-            return {**obs, LANG_KEY: embedding}
-        return {"observation": obs, LANG_KEY: embedding}
+        # a fresh array per step, never shared
+        return with_lang(obs, self._episode.embedding.copy(), self._dict_obs)
