@@ -12,8 +12,10 @@ from typing import Any
 from lamp_agents.common.settings import (
     FINETUNE_CRITICS,
     SideBySideEvaluation,
+    check_count,
     check_finetune_critic,
     check_finite,
+    check_positive,
 )
 
 NOVELTIES = ("p2e", "rnd")
@@ -69,14 +71,11 @@ class FeatureSACConfig(SideBySideEvaluation):
         positive = ("lang_dim", "buffer_size", "batch_size", "train_freq", "gradient_steps",
                     "n_envs", "max_episode_steps", "eval_episodes", "eval_envs",
                     "novelty_members", "n_steps", "action_repeat")  # fmt: skip
-        for name in positive:
-            if not isinstance(getattr(self, name), int) or getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        check_positive(self, positive)
         for name in ("net_arch", "novelty_hidden"):
             if not getattr(self, name) or min(getattr(self, name)) <= 0:
                 raise ValueError(f"{name} must be positive layer widths, got {getattr(self, name)}")
-        if self.learning_starts < 0:
-            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}")
+        check_count("learning_starts", self.learning_starts, least=0)
         if self.batch_size > self.buffer_size:
             raise ValueError(f"batch_size {self.batch_size} exceeds buffer_size {self.buffer_size}")
         for name in ("gamma", "tau"):
@@ -96,10 +95,8 @@ class FeatureSACConfig(SideBySideEvaluation):
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
         check_finetune_critic(self.finetune_critic)
-        if not isinstance(self.critic_warmup, int) or self.critic_warmup < 0:
-            raise ValueError(f"critic_warmup must be an integer >= 0, got {self.critic_warmup!r}")
-        if not isinstance(self.demo_episodes, int) or self.demo_episodes < 0:
-            raise ValueError(f"demo_episodes must be an integer >= 0, got {self.demo_episodes!r}")
+        check_count("critic_warmup", self.critic_warmup, least=0)
+        check_count("demo_episodes", self.demo_episodes, least=0)
         if not 0.0 < self.demo_fraction < 1.0:
             raise ValueError(f"demo_fraction must be in (0, 1), got {self.demo_fraction}")
         if self.demo_episodes and self.demo_fraction + self.success_fraction > 1.0:

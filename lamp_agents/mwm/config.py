@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from lamp_agents.common.nets import OptimizerConfig
-from lamp_agents.common.settings import SideBySideEvaluation, check_finite
+from lamp_agents.common.settings import SideBySideEvaluation, check_count, check_finite
 
 EXPLORATIONS = ("p2e", "rnd", "none")
 
@@ -131,9 +131,8 @@ class MWMConfig(SideBySideEvaluation):
         check_finite(self)
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.type == "int" and value < (0 if f.name in ZERO_ALLOWED else 1):
-                least = "non-negative" if f.name in ZERO_ALLOWED else "positive"
-                raise ValueError(f"{f.name} must be a {least} integer, got {value}")
+            if f.type == "int":
+                check_count(f.name, value, least=0 if f.name in ZERO_ALLOWED else 1)
             if f.name.endswith("_layers") and (not value or min(value) <= 0):
                 raise ValueError(f"{f.name} must be positive layer widths, got {value}")
             if f.name.endswith("_scale") and value < 0:  # the loss scales

@@ -175,6 +175,8 @@ def test_bad_settings_are_refused_clearly(tmp_path):
         ("ent_coef", "sometimes", "ent_coef must be positive"),
         ("alpha", -0.1, r"alpha must be in \[0, 1\]"),
         ("eval_envs", 0, "eval_envs must be a positive integer"),
+        ("n_steps", True, "n_steps must be a positive integer, got True"),  # was taken as 1
+        ("critic_warmup", -1, "critic_warmup must be an integer >= 0"),
     ]:
         with pytest.raises(ValueError, match=message):
             get_config("tiny", **{field: value})

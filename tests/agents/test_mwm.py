@@ -158,7 +158,7 @@ def test_chunked_imagination_needs_the_fixed_intrinsic_scale():
     [
         ("rssm_deter", -1, "rssm_deter must be a positive integer"),
         ("batch", 0, "batch must be a positive integer"),
-        ("prefill", -1, "prefill must be a non-negative integer"),
+        ("prefill", -1, "prefill must be an integer >= 0"),
         ("actor_layers", (), "actor_layers must be positive layer widths"),
         ("discount", 1.5, r"discount must be in \[0.0, 1.0\]"),
         ("mask_ratio", 1.0, r"mask_ratio must be in \(0, 1\)"),
