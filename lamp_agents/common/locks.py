@@ -32,15 +32,16 @@ def lock(file: IO[str], mode: int, waiting: str | None = None) -> None:
 
 # What marks a lamp experiment's logdir (lamp_agents.experiment.storage writes them): its
 # driver's lock, or its runs' tables.
-DRIVER_LOCK, RESULTS_FILE, DONE_FILE = ".driver.lock", "results.csv", "runs_done.csv"
+DRIVER_LOCK, RESULTS_FILE, RUNS_DONE_FILE = ".driver.lock", "results.csv", "runs_done.csv"
 # Files only one agent's run left in its logdir before every run's config.json named its agent.
-RUN_FILES = (("mwm", ("checkpoint.pt", "metrics.csv")), ("feature-sac", ("model.zip",)))
+OLD_RUN_FILES = (("mwm", ("checkpoint.pt", "metrics.csv")), ("feature-sac", ("model.zip",)))
 
 
 def is_experiment_logdir(path: str | Path) -> bool:
     """Whether ``path`` is a ``lamp experiment`` logdir (begun: its driver's lock; or its runs'
     tables)."""
-    return any((Path(path) / name).is_file() for name in (DRIVER_LOCK, RESULTS_FILE, DONE_FILE))
+    marks = (DRIVER_LOCK, RESULTS_FILE, RUNS_DONE_FILE)
+    return any((Path(path) / name).is_file() for name in marks)
 
 
 def logdir_kind(logdir: str | Path) -> str | None:
@@ -55,7 +56,7 @@ def logdir_kind(logdir: str | Path) -> str | None:
         saved = None
     if isinstance(saved, dict) and isinstance(saved.get("agent"), str):
         return saved["agent"]
-    for agent, names in RUN_FILES:  # a run of an older lamp, without config.json
+    for agent, names in OLD_RUN_FILES:  # a run of an older lamp, without config.json
         if any((logdir / name).exists() for name in names):
             return agent
     return None
@@ -96,10 +97,10 @@ def hold_logdir(logdir: str | Path) -> Iterator[Path]:
 
 
 __all__ = [
-    "DONE_FILE",
     "DRIVER_LOCK",
     "LOCK_FILE",
     "RESULTS_FILE",
+    "RUNS_DONE_FILE",
     "LogdirInUse",
     "check_run_logdir",
     "hold_logdir",

@@ -35,7 +35,7 @@ import numpy as np
 
 from lamp_agents.experiment.plots import RUN_FILES
 from lamp_agents.experiment.stats import SUMMARY_FILE, arm_order, load_curves, summary_table
-from lamp_agents.experiment.storage import DONE_FILE, read_rows, row_key
+from lamp_agents.experiment.storage import RUNS_DONE_FILE, read_rows, row_key
 
 KINDS = ("summary", "runs", "diagnoses")
 DIRECTIVE = re.compile(r"( *)<!-- lamp-report (\S+)(?: (\w+))? -->")
@@ -71,7 +71,7 @@ def experiment_tables(logdir: Path, only: str | None = None) -> str:
         parts.append(summary_table(json.loads((logdir / SUMMARY_FILE).read_text())))
     if only in (None, "runs"):
         curves = load_curves(logdir)
-        minutes = {row_key(r): float(r["seconds"]) / 60 for r in read_rows(logdir / DONE_FILE)}
+        minutes = {row_key(r): float(r["seconds"]) / 60 for r in read_rows(logdir / RUNS_DONE_FILE)}
         steps = sorted({point[0] for points in curves.values() for point in points})
         order = {arm: i for i, arm in enumerate(arm_order({a for a, _, _ in curves}))}
         rows = []

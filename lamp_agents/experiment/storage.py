@@ -25,12 +25,11 @@ from pathlib import Path
 from typing import IO, Any
 
 from lamp_agents.common.files import append_rows, read_rows, write_rows, write_text
-from lamp_agents.common.locks import DONE_FILE, DRIVER_LOCK, RESULTS_FILE, lock
-from lamp_agents.common.runs import MAY_DIFFER
+from lamp_agents.common.locks import DRIVER_LOCK, RESULTS_FILE, RUNS_DONE_FILE, lock
+from lamp_agents.common.runs import CONFIG_FILE, MAY_DIFFER
 
 RESULT_COLUMNS = ("arm", "task", "seed", "step", "success_rate", "return")
 DONE_COLUMNS = ("arm", "task", "seed", "steps", "seconds")
-CONFIG_FILE = "config.json"
 WORKER_LOCK, RECORD_LOCK = ".workers.lock", ".record.lock"
 
 
@@ -40,7 +39,7 @@ def row_key(row: dict[str, str]) -> tuple[str, str, int]:
 
 def finished_runs(logdir: Path) -> set[tuple[str, str, int]]:
     """The (arm, task, seed) of every run marked done in ``runs_done.csv``."""
-    return {row_key(row) for row in read_rows(logdir / DONE_FILE)}
+    return {row_key(row) for row in read_rows(logdir / RUNS_DONE_FILE)}
 
 
 def drop_unfinished_rows(logdir: Path) -> int:
@@ -64,7 +63,7 @@ def record_run(
             return False
         _rewrite_results(logdir, lambda row: row_key(row) != key)
         append_rows(logdir / RESULTS_FILE, RESULT_COLUMNS, [{**who, **row} for row in curve])
-        append_rows(logdir / DONE_FILE, DONE_COLUMNS, [{**who, **done}])
+        append_rows(logdir / RUNS_DONE_FILE, DONE_COLUMNS, [{**who, **done}])
         return True
 
 
@@ -115,11 +114,10 @@ def hold_worker_lock(logdir: Path) -> IO[str]:
 
 
 __all__ = [
-    "CONFIG_FILE",
     "DONE_COLUMNS",
-    "DONE_FILE",
     "RESULTS_FILE",
     "RESULT_COLUMNS",
+    "RUNS_DONE_FILE",
     "claim_config",
     "drop_unfinished_rows",
     "finished_runs",
