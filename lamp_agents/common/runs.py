@@ -201,6 +201,26 @@ def check_pretrained(pretrained: str | Path, agent: str) -> dict[str, Any]:
     return saved
 
 
+def finetune_instruction(
+    logdir: str | Path,
+    env_id: str,
+    instruction: str | None,
+    tune_instruction: int,
+    tune: Callable[[], str],
+) -> str:
+    """What a finetuning conditions on: ``instruction`` if given; else a resumed run's own
+    choice; else, for ``tune_instruction`` > 1, ``tune()`` (the best zero-shot of the task's
+    first N); else the task's first instruction."""
+    import lamp_envs
+
+    earlier = read_record(logdir) if Path(logdir).is_dir() else None
+    if instruction is None and earlier is not None:
+        instruction = earlier.get("instruction")
+    if instruction is None and tune_instruction > 1:
+        instruction = tune()
+    return instruction or lamp_envs.instructions(env_id)[0]
+
+
 @contextmanager
 def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
     """Hold ``logdir`` (one process at a time), then: a new run's record is written; an earlier
@@ -326,6 +346,7 @@ __all__ = [
     "check_task",
     "check_same",
     "evaluation_at",
+    "finetune_instruction",
     "open_run",
     "package_version",
     "preset_name",

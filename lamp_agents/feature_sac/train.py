@@ -36,6 +36,7 @@ from lamp_agents.common.runs import (
     RunResult,
     check_pretrained,
     check_task,
+    finetune_instruction,
     read_record,
     run_once,
     run_record,
@@ -357,16 +358,14 @@ def finetune(
     model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
     config = replace(saved["config"], **overrides)
     _no_demonstrations(config, "finetuning")
-    earlier = read_record(logdir) if Path(logdir).is_dir() else None
     models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
-    agent = None
-    if earlier is not None and instruction is None:  # a resumed run keeps its choice
-        instruction = earlier.get("instruction")
-    if instruction is None and tune_instruction > 1:
+
+    def tune() -> str:
         probe = make_task_venv(env_id, config, models, seed)
         agent = load_into(new_agent(config, probe, seed, device), model_file)
-        instruction, _ = choose_instruction(agent, env_id, config, models, tune_instruction, seed)
-    instruction = instruction or lamp_envs.instructions(env_id)[0]
+        return choose_instruction(agent, env_id, config, models, tune_instruction, seed)[0]
+
+    instruction = finetune_instruction(logdir, env_id, instruction, tune_instruction, tune)
     record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
                      seed=seed, device=device, pretrained=str(pretrained),
                      instruction=instruction, tune_instruction=tune_instruction,

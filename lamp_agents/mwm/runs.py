@@ -26,7 +26,7 @@ from lamp_agents.common.runs import (
     RunResult,
     check_pretrained,
     check_task,
-    read_record,
+    finetune_instruction,
     run_once,
     run_record,
 )
@@ -217,13 +217,12 @@ def finetune(
     probe_env.close()
     load_into(agent, state, parts=agent.model_parts(), optimizers=False)
     agent.start_finetuning()
-    earlier = read_record(logdir) if Path(logdir).is_dir() else None
-    if earlier is not None and instruction is None:  # a resumed run keeps its choice
-        instruction = earlier.get("instruction")
-    if instruction is None and tune_instruction > 1:
+
+    def tune() -> str:
         torch.manual_seed(seed)
-        instruction, _ = choose_instruction(agent, env_id, model, tune_instruction, seed)
-    instruction = instruction or lamp_envs.instructions(env_id)[0]
+        return choose_instruction(agent, env_id, model, tune_instruction, seed)[0]
+
+    instruction = finetune_instruction(logdir, env_id, instruction, tune_instruction, tune)
     record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
                      seed=seed, device=device, pretrained=str(pretrained),
                      instruction=instruction, tune_instruction=tune_instruction,
