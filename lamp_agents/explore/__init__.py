@@ -1,4 +1,5 @@
-"""Exploration terms for the world-model agent: Plan2Explore's ensemble disagreement and RND.
+"""Exploration terms: Plan2Explore's ensemble disagreement and RND, for the world-model agent
+(RND also backs the SB3 agents' novelty, :mod:`lamp_agents.sb3.rnd`).
 
 LAMP pretrains on a mix of a novelty term and the language reward,
 
