@@ -276,7 +276,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--only", choices=KINDS, help="one kind of a folder's tables")
     args = parser.parse_args(argv)
     for path in args.paths:
-        print(render(path, args.only))
+        try:
+            print(render(path, args.only))
+        except (OSError, ValueError) as error:  # no such path, or no runs or tables in it
+            parser.error(str(error))
     return 0
 
 

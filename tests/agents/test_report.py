@@ -80,3 +80,6 @@ def test_missing_or_unrenderable_paths_are_refused(tmp_path, capsys):
     write_runs(tmp_path / "runs")
     assert main([str(tmp_path / "runs"), "--only", "runs"]) == 0
     assert "| lr0.001_seed0 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:  # the command line: a usage error, no traceback
+        main([str(tmp_path / "nothing")])
+    assert exit_info.value.code == 2 and "does not exist" in capsys.readouterr().err
