@@ -16,7 +16,7 @@ import math
 import numbers
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 _TRUE, _FALSE = {"1", "true", "yes", "on"}, {"0", "false", "no", "off"}
@@ -101,6 +101,21 @@ def parse_assignments(config_cls: type, assignments: Sequence[str]) -> dict[str,
         base = out.get(head, defaults[head])
         out[head] = dataclasses.replace(base, **parse_assignments(hints[head], items))
     return out
+
+
+def preset_config(agent: str, presets: Mapping[str, Any], preset: str, **overrides: Any) -> Any:
+    """Preset ``preset`` of ``presets`` with fields replaced (every agent's ``get_config``); an
+    unknown preset or field raises a ``ValueError`` that names the valid ones."""
+    if preset not in presets:
+        raise ValueError(f"unknown {agent} preset {preset!r}; choose from {sorted(presets)}")
+    base = presets[preset]
+    names = [f.name for f in dataclasses.fields(base)]
+    unknown = sorted(set(overrides) - set(names))
+    if unknown:
+        raise ValueError(
+            f"{type(base).__name__} has no field {unknown[0]!r}; its fields: {', '.join(names)}"
+        )
+    return dataclasses.replace(base, **overrides)
 
 
 def check_finite(config: Any) -> None:

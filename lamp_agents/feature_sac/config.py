@@ -6,7 +6,7 @@ batch) on frozen features; ``PRESETS`` only change what a CPU budget needs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 from lamp_agents.common.settings import (
@@ -16,6 +16,7 @@ from lamp_agents.common.settings import (
     check_finetune_critic,
     check_finite,
     check_positive,
+    preset_config,
 )
 
 NOVELTIES = ("p2e", "rnd")
@@ -167,12 +168,7 @@ PRESETS: dict[str, FeatureSACConfig] = {
 
 def get_config(preset: str = "default", **overrides: Any) -> FeatureSACConfig:
     """A preset with fields replaced; unknown preset or field names raise a ``ValueError``."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown feature-SAC preset {preset!r}; choose from {sorted(PRESETS)}")
-    try:
-        return replace(PRESETS[preset], **overrides)
-    except TypeError as error:
-        raise ValueError(f"bad FeatureSACConfig field: {error}") from error
+    return preset_config("feature-SAC", PRESETS, preset, **overrides)
 
 
 __all__ = ["FINETUNE_CRITICS", "NOVELTIES", "PRESETS", "FeatureSACConfig", "get_config"]

@@ -12,7 +12,12 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from lamp_agents.common.nets import OptimizerConfig
-from lamp_agents.common.settings import SideBySideEvaluation, check_count, check_finite
+from lamp_agents.common.settings import (
+    SideBySideEvaluation,
+    check_count,
+    check_finite,
+    preset_config,
+)
 
 EXPLORATIONS = ("p2e", "rnd", "none")
 
@@ -286,13 +291,7 @@ PRESETS["small-features"] = replace(
 
 def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> MWMConfig:
     """A preset with fields replaced; unknown preset or field names raise a ``ValueError``."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown MWM preset {preset!r}; choose from {sorted(PRESETS)}")
-    names = {f.name for f in fields(MWMConfig)}
-    unknown = sorted(set(overrides) - names)
-    if unknown:
-        raise ValueError(f"unknown MWM config field(s) {unknown}")
-    return replace(PRESETS[preset], **overrides)
+    return preset_config("MWM", PRESETS, preset, **overrides)
 
 
 def config_to_dict(config: MWMConfig) -> dict[str, Any]:

@@ -32,6 +32,7 @@ from lamp_agents.common.settings import (
     check_finetune_critic,
     check_finite,
     check_positive,
+    preset_config,
 )
 from lamp_agents.sb3.finetune import load_for_finetuning, make_instructed_venv
 from lamp_agents.sb3.language import LanguageRewardVecWrapper
@@ -102,12 +103,7 @@ PRESETS: dict[str, PPOConfig] = {
 
 def get_config(preset: str = DEFAULT_PRESET, **overrides: Any) -> PPOConfig:
     """A preset with fields replaced; unknown preset or field names raise a ``ValueError``."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown PPO preset {preset!r}; choose from {sorted(PRESETS)}")
-    try:
-        return replace(PRESETS[preset], **overrides)
-    except TypeError as error:
-        raise ValueError(f"bad PPOConfig field: {error}") from error
+    return preset_config("PPO", PRESETS, preset, **overrides)
 
 
 def _task_venv(
