@@ -5,28 +5,32 @@ why it cannot (an ``ArgumentTypeError``, which argparse prints with the option's
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from typing import Any
+
+
+def checked(
+    text: str, kind: Callable[[str], Any], noun: str, ok: Callable[[Any], bool], rule: str
+) -> Any:
+    """``kind(text)`` if it parses (else "is not ``noun``") and passes ``ok`` (else "must be
+    ``rule``"), as an argparse type's value or ``ArgumentTypeError``."""
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {noun}") from None
+    if not ok(value):
+        raise argparse.ArgumentTypeError(f"must be {rule}, got {value:g}")
+    return value
 
 
 def positive_int(text: str) -> int:
     """argparse type: an integer > 0 (a step budget, an episode length, an interval)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
+    return checked(text, int, "an integer", lambda value: value > 0, "positive")
 
 
 def non_negative_int(text: str) -> int:
     """argparse type: an integer >= 0 (a count that may be zero)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+    return checked(text, int, "an integer", lambda value: value >= 0, ">= 0")
 
 
-__all__ = ["non_negative_int", "positive_int"]
+__all__ = ["checked", "non_negative_int", "positive_int"]

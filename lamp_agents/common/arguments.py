@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from lamp_envs.arguments import non_negative_int, positive_int
+from lamp_envs.arguments import checked, non_negative_int, positive_int
 from lamp_envs.seeds import check_run_seed
 from lamp_rewards import PROMPT_STYLES
 
@@ -29,13 +29,7 @@ def prompt_style(text: str) -> int:
 
 def unit_interval(text: str) -> float:
     """argparse type: a number in [0, 1] (a weight such as LAMP's alpha)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0 <= value <= 1:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {value:g}")
-    return value
+    return checked(text, float, "a number", lambda value: 0 <= value <= 1, "in [0, 1]")
 
 
 def device_name(text: str) -> str:

@@ -16,19 +16,25 @@ def test_lamp_help_starts_with_its_usage_line():
     assert "pybullet build time" not in result.stdout + result.stderr
 
 
-def test_quiet_import_silences_only_the_import():
-    code = (
-        "import os, sys\n"
-        "from lamp_envs.quiet import quiet_import\n"
-        "os.write(2, b'before\\n')\n"
-        "quiet_import('pybullet')\n"
-        "os.write(2, b'after\\n')\n"
-        "print('out')\n"
+def python_output(*lines: str) -> tuple[str, str]:
+    """(stdout, stderr) of a fresh Python running ``lines``, which must succeed."""
+    result = subprocess.run(
+        [sys.executable, "-c", "\n".join(lines)], capture_output=True, text=True
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert result.returncode == 0
-    assert result.stderr == "before\nafter\n"
-    assert result.stdout == "out\n"
+    assert result.returncode == 0, result.stderr
+    return result.stdout, result.stderr
+
+
+def test_quiet_import_silences_only_the_import():
+    out, err = python_output(
+        "import os, sys",
+        "from lamp_envs.quiet import quiet_import",
+        "os.write(2, b'before\\n')",
+        "quiet_import('pybullet')",
+        "os.write(2, b'after\\n')",
+        "print('out')",
+    )
+    assert err == "before\nafter\n" and out == "out\n"
 
 
 def test_quiet_import_returns_the_module():
@@ -37,15 +43,12 @@ def test_quiet_import_returns_the_module():
 
 def test_quiet_fds_silences_c_stdout_only_meanwhile():
     """C-level printf output buffered inside the block is dropped, stderr is kept (V-HACD)."""
-    code = (
-        "import ctypes, os\n"
-        "from lamp_envs.quiet import quiet_fds\n"
-        "libc = ctypes.CDLL(None)\n"
-        "with quiet_fds((1,)):\n"
-        "    libc.printf(b'c inside\\n')\n"
-        "    os.write(2, b'err inside\\n')\n"
-        "print('after', flush=True)\n"
+    out, err = python_output(
+        "import ctypes, os",
+        "from lamp_envs.quiet import quiet_fds",
+        "with quiet_fds((1,)):",
+        "    ctypes.CDLL(None).printf(b'c inside\\n')",
+        "    os.write(2, b'err inside\\n')",
+        "print('after', flush=True)",
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert result.returncode == 0
-    assert result.stdout == "after\n" and result.stderr == "err inside\n"
+    assert out == "after\n" and err == "err inside\n"
