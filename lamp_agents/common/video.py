@@ -2,8 +2,8 @@
 
 Independent of the agent library (a policy is just ``obs -> action``): :func:`record_episode`
 films any policy from a script, and the world-model agent writes its evaluation videos with
-:func:`save_gif`. Animated GIF through Pillow, a dependency
-already, instead of an MP4 encoder (imageio / ffmpeg) that would be a new heavy one.
+:func:`save_gif`. Animated GIF through Pillow, a dependency already, instead of an MP4 encoder
+(imageio / ffmpeg) that would be a new heavy one.
 """
 
 from __future__ import annotations
