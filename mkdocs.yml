@@ -58,6 +58,7 @@ nav:
       - The small grid: results/small_experiment.md
       - Small grid, critics trained: results/small_critics_trained.md
       - The grasp grid: results/grasp_experiment.md
+      - The grasp grid's ablations: results/grasp_ablations.md
       - Finetuning protocols: results/finetune_protocols.md
       - feature-SAC on eight tasks: results/feature_sac_table.md
       - Grasping levers: results/grasping.md
