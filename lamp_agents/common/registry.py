@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any
 
+from lamp_agents.common.settings import parse_assignments
+
 
 @dataclass(frozen=True)
 class Agent:
@@ -41,8 +43,6 @@ class Agent:
 
     def overrides(self, assignments: Sequence[str]) -> dict[str, Any]:
         """``--set FIELD=VALUE`` items checked against this agent's config dataclass."""
-        from lamp_agents.common.settings import parse_assignments
-
         return parse_assignments(self.config_class(), assignments)
 
 

@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import lamp_envs
 from lamp_agents.common.devices import check_device
 from lamp_agents.common.files import append_rows, read_rows, write_rows, write_text
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
@@ -173,8 +174,6 @@ class OpenRun:
 
 def check_task(env_id: str) -> None:
     """A ValueError unless ``env_id`` is one of the downstream tasks a run trains on."""
-    import lamp_envs
-
     if env_id not in lamp_envs.TASK_ENV_IDS:
         tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
         raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
@@ -211,8 +210,6 @@ def finetune_instruction(
     """What a finetuning conditions on: ``instruction`` if given; else a resumed run's own
     choice; else, for ``tune_instruction`` > 1, ``tune()`` (the best zero-shot of the task's
     first N); else the task's first instruction."""
-    import lamp_envs
-
     earlier = read_record(logdir) if Path(logdir).is_dir() else None
     if instruction is None and earlier is not None:
         instruction = earlier.get("instruction")

@@ -312,9 +312,8 @@ def diagnose(
         reward_model = load_reward_model(
             record.get("reward_model", "builtin"), record.get("reward_checkpoint"), device=device
         )
-    model = reward_model
     env_id, instruction = state["env_id"], state["instruction"]
-    recorded = expert_episodes(env_id, model, config, instruction, episodes)
+    recorded = expert_episodes(env_id, reward_model, config, instruction, episodes)
     lang_dim = recorded[0][config.lang_key].shape[-1]
     proprio_dim = recorded[0][config.state_key].shape[-1]
     action_dim = recorded[0]["action"].shape[-1]
