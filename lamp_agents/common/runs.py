@@ -34,6 +34,7 @@ from lamp_agents.common.devices import check_device
 from lamp_agents.common.files import append_rows, read_rows, write_rows, write_text
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
 from lamp_envs.seeds import check_run_seed
+from lamp_rewards import RewardModel, load_reward_model
 
 log = logging.getLogger("lamp.runs")  # resuming and extending runs; the CLI prints its INFO
 
@@ -96,6 +97,15 @@ def read_record(logdir: str | Path) -> dict[str, Any] | None:
     if not isinstance(saved, dict):
         raise ValueError(f"{path} is not a lamp run's config.json")
     return saved
+
+
+def recorded_reward_model(record: Mapping[str, Any], device: str = "cpu") -> RewardModel:
+    """The reward model a run's record names (its instruction was embedded by it), loaded:
+    what a finetuning or a diagnosis of that run must embed with. Records without one are
+    the built-in model's."""
+    return load_reward_model(
+        record.get("reward_model", "builtin"), record.get("reward_checkpoint"), device=device
+    )
 
 
 def _flat(record: Mapping[str, Any]) -> dict[str, Any]:

@@ -40,7 +40,7 @@ import torch
 
 import lamp_envs
 from lamp_agents.common.files import write_text
-from lamp_agents.common.runs import read_record
+from lamp_agents.common.runs import read_record, recorded_reward_model
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
 from lamp_agents.mwm.config import MWMConfig
@@ -48,7 +48,7 @@ from lamp_agents.mwm.envs import lamp_spaces, make_env
 from lamp_agents.mwm.replay import EpisodeRecorder, Replay, saved_episodes
 from lamp_agents.mwm.world_model import RSSM
 from lamp_envs.seeds import HELD_OUT_SEED, held_out_seed
-from lamp_rewards import RewardModel, load_reward_model
+from lamp_rewards import RewardModel
 
 SATURATED = 0.95  # |action| above this counts as at the bound
 HISTOGRAM_BINS = 20
@@ -308,10 +308,7 @@ def diagnose(
     if max_episode_steps is not None:
         config = replace(config, max_episode_steps=max_episode_steps)
     if reward_model is None:  # the one the run embedded its instruction with
-        record = read_record(logdir) or {}
-        reward_model = load_reward_model(
-            record.get("reward_model", "builtin"), record.get("reward_checkpoint"), device=device
-        )
+        reward_model = recorded_reward_model(read_record(logdir) or {}, device)
     env_id, instruction = state["env_id"], state["instruction"]
     recorded = expert_episodes(env_id, reward_model, config, instruction, episodes)
     lang_dim = recorded[0][config.lang_key].shape[-1]
