@@ -50,3 +50,17 @@ def test_gathered_runs_summarize_like_an_experiment(tmp_path):
     done = (out / "runs_done.csv").read_text().splitlines()
     assert done[1] == "scratch,LampReachTarget-v0,0,2000,120.0"
     assert json.loads((out / "summary.json").read_text())["tasks"] == ["LampReachTarget-v0"]
+
+
+def test_until_compares_runs_at_a_common_budget(tmp_path):
+    gather = load_script().gather
+    short = write_run(tmp_path / "short_seed0", [0.2, 0.4])
+    long = write_run(tmp_path / "long_seed1", [0.2, 0.4, 1.0, 1.0])
+    out = tmp_path / "gathered"
+    assert gather(out, "LampPickUpCup-v0", [("scratch", short), ("scratch", long)], until=2000) == 2
+    results = (out / "results.csv").read_text().splitlines()
+    assert [row.split(",")[3] for row in results[1:]] == ["1000", "2000", "1000", "2000"]
+    done = (out / "runs_done.csv").read_text().splitlines()
+    assert done[2] == "scratch,LampPickUpCup-v0,1,2000,120.0"
+    with pytest.raises(ValueError, match="no evaluation at or before step 500"):
+        gather(tmp_path / "other", "LampPickUpCup-v0", [("scratch", long)], until=500)
