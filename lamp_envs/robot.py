@@ -143,8 +143,8 @@ class Panda:
     def apply_action(self, action: np.ndarray) -> None:
         """Set joint targets for one control step (the caller steps the simulation)."""
         target = self.workspace.clip(self.tip_position() + action[:3] * self.max_delta)
+        self.gripper_open = bool(action[3] > 0.0)  # before the drive: the fingers obey this step
         self._drive(self._solve_ik(target))
-        self.gripper_open = bool(action[3] > 0.0)
 
     def _drive(self, arm_targets: list[float]) -> None:
         bullet = self.sim.bullet

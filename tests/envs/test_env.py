@@ -136,6 +136,17 @@ def test_gripper_command(reach):
     assert obs["state"][0] == 1.0 and obs["state"][8:].min() > 0.035
 
 
+def test_gripper_obeys_the_step_that_commands_it(reach):
+    """The fingers start moving on the step whose action commands them, not one step later."""
+    reach.reset(seed=0)
+    obs, *_ = reach.step(np.array([0.0, 0.0, 0.0, -1.0]))
+    assert obs["state"][0] == 0.0 and obs["state"][8:].max() < 0.03  # open is 0.04
+    for _ in range(4):
+        obs, *_ = reach.step(np.array([0.0, 0.0, 0.0, -1.0]))
+    obs, *_ = reach.step(np.array([0.0, 0.0, 0.0, 1.0]))
+    assert obs["state"][0] == 1.0 and obs["state"][8:].min() > 0.01
+
+
 def test_bad_arguments_name_what_is_valid():
     with pytest.raises(ValueError, match="reach_target"):
         LampEnv(task="fly_to_the_moon")
