@@ -70,9 +70,13 @@ class LampEnv(gym.Env):
         self.render_mode = render_mode
         self.render_size = int(render_size)
         self.sim = Simulator(timestep=timestep, substeps=substeps, shadows=shadows)
-        self.room = Room(self.sim)
-        self.robot = Panda(self.sim, max_delta=max_delta)
-        self.task: Task = TASKS[task](self.sim, self.robot, self.room, **task_kwargs)
+        try:  # a task that refuses its arguments must not leave the client connected
+            self.room = Room(self.sim)
+            self.robot = Panda(self.sim, max_delta=max_delta)
+            self.task: Task = TASKS[task](self.sim, self.robot, self.room, **task_kwargs)
+        except BaseException:
+            self.sim.close()
+            raise
         self._front = front_camera(self.image_size)
         image = spaces.Box(0, 255, (self.image_size, self.image_size, 3), np.uint8)
         self.observation_space = spaces.Dict(

@@ -56,12 +56,16 @@ class ObjectLibrary:
                              f"this library has: {', '.join(self.classes)}")
         return [self._instance(class_name, i) for i in range(len(self._by_class[class_name]))]
 
+    @property
+    def size(self) -> int:
+        """How many instances the library holds (none is built to count them)."""
+        return sum(len(entries) for entries in self._by_class.values())
+
     def sample(self, rng: np.random.Generator, n: int) -> list[ObjectInstance]:
         """n distinct instances: each draw picks a class uniformly, then one of its instances."""
+        if not 0 <= n <= self.size:
+            raise ValueError(f"cannot sample {n} distinct instances from a library of {self.size}")
         left = {c: list(range(len(v))) for c, v in self._by_class.items()}
-        total = sum(len(v) for v in left.values())
-        if not 0 <= n <= total:
-            raise ValueError(f"cannot sample {n} distinct instances from a library of {total}")
         chosen = []
         for _ in range(n):
             open_classes = [c for c in self.classes if left[c]]

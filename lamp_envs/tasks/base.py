@@ -9,7 +9,7 @@ the observations.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -63,6 +63,11 @@ def sample_where(
         if ok(xy):
             break
     return xy
+
+
+def far_from(points: Sequence[np.ndarray], clearance: float) -> Callable[[np.ndarray], bool]:
+    """Whether an xy point is at least ``clearance`` from every one of ``points`` (xy...)."""
+    return lambda xy: all(np.linalg.norm(xy - np.asarray(p)[:2]) >= clearance for p in points)
 
 
 def pick_waypoints(
@@ -155,16 +160,11 @@ class Task(ABC):
         rng: np.random.Generator,
         low: tuple[float, float],
         high: tuple[float, float],
-        avoid: list[np.ndarray] = (),
+        avoid: Sequence[np.ndarray] = (),
         clearance: float = 0.1,
     ) -> np.ndarray:
         """A uniform point in a rectangle at least ``clearance`` away from ``avoid`` (xy)."""
-        return sample_where(
-            rng,
-            low,
-            high,
-            lambda xy: all(np.linalg.norm(xy - np.asarray(a)[:2]) >= clearance for a in avoid),
-        )
+        return sample_where(rng, low, high, far_from(avoid, clearance))
 
 
 class WaypointExpert:

@@ -28,12 +28,20 @@ from lamp_envs.checks import check_int
 from lamp_envs.objects import ObjectInstance, ObjectLibrary, spawn_object
 from lamp_envs.randomization import DEFAULT_LOOK, SURFACES, LookSampler, SceneLook, TextureBank
 from lamp_envs.sim import yaw_quaternion
-from lamp_envs.tasks.base import Task, Waypoint, distance, pick_waypoints
+from lamp_envs.tasks.base import (
+    Task,
+    Waypoint,
+    distance,
+    far_from,
+    pick_waypoints,
+    sample_where,
+)
 
 LIFT_HEIGHT = 0.05
 EVAL_REACH_SCALE = 0.515
 SPAWN_LOW, SPAWN_HIGH = (-0.15, -0.2), (0.15, 0.2)
 CLEARANCE = 0.12
+LAYOUT_TRIES = 100  # whole layouts drawn before giving up
 SETTLE_SUBSTEPS = 20
 PARKING_X, PARKING_Y = 50.0, 50.0  # where out-of-play objects wait, far from everything
 
@@ -71,6 +79,11 @@ class Pretrain(Task):
         self.library = _library(
             classes, instances_per_class, None if shapenet_dir is None else str(shapenet_dir)
         )
+        if n_objects > self.library.size:  # here, not at the first reset
+            raise ValueError(
+                f"n_objects {n_objects} exceeds the object library's {self.library.size} "
+                "instances: add classes or instances_per_class"
+            )
         self.n_objects = n_objects
         self.looks = None
         if randomize_textures:
@@ -85,20 +98,32 @@ class Pretrain(Task):
     def build(self) -> None:
         """Nothing static: objects are spawned per episode (their shapes are cached)."""
 
+    def _layout(self, rng: np.random.Generator) -> list[tuple[np.ndarray, float]]:
+        """Each object's spot and yaw, the spots at least ``CLEARANCE`` apart; a layout with no
+        room left for its next object is drawn again."""
+        for _ in range(LAYOUT_TRIES):
+            layout: list[tuple[np.ndarray, float]] = []
+            while len(layout) < self.n_objects:
+                clear = far_from([xy for xy, _ in layout], CLEARANCE)
+                xy = sample_where(rng, SPAWN_LOW, SPAWN_HIGH, clear)
+                if not clear(xy):
+                    break
+                layout.append((xy, rng.uniform(-np.pi, np.pi)))
+            else:
+                return layout
+        raise RuntimeError(f"no layout of {self.n_objects} objects {CLEARANCE} m apart found")
+
     def reset(self, rng: np.random.Generator) -> None:
         if self.looks is not None:
             self.environment, self.look = self.looks.sample(rng)
             self.room.apply_look(self._texture_paths(self.look))
         for body, instance in self.objects:
             self._park(body, instance)
-        placed: list[np.ndarray] = []
         self.objects = []
-        for instance in self.library.sample(rng, self.n_objects):
-            xy = self.sample_xy(rng, SPAWN_LOW, SPAWN_HIGH, placed, CLEARANCE)
-            placed.append(xy)
+        instances = self.library.sample(rng, self.n_objects)
+        for instance, (xy, yaw) in zip(instances, self._layout(rng), strict=True):
             body = self._take(instance)
-            yaw = yaw_quaternion(rng.uniform(-np.pi, np.pi))
-            self.sim.set_frame_pose(body, (*xy, 0.002), yaw)
+            self.sim.set_frame_pose(body, (*xy, 0.002), yaw_quaternion(yaw))
             self.objects.append((body, instance))
         self.sim.settle(SETTLE_SUBSTEPS)
         for body, _ in self.objects:

@@ -86,11 +86,44 @@ def test_unknown_class_names_the_valid_ones():
         ({"n_objects": 2.5}, "n_objects must be an integer from 1 to 6, got 2.5"),
         ({"n_objects": 0}, "n_objects must be an integer from 1 to 6, got 0"),
         ({"object_classes": "mug"}, "object_classes must be a list of names, got 'mug'"),
+        (  # it used to pass make and fail at the first reset
+            {"object_classes": ["mug"], "instances_per_class": 2},
+            "n_objects 3 exceeds the object library's 2 instances: add classes or "
+            "instances_per_class",
+        ),
     ],
 )
 def test_scene_settings_that_cannot_make_sense_are_refused(setting, message):
     with pytest.raises(ValueError, match=f"^{message}$"):
         gym.make("LampPretrain-v0", **setting)
+
+
+def test_a_refused_setting_leaves_no_simulator_connected():
+    import pybullet
+
+    def connected() -> list[int]:
+        return [c for c in range(16) if pybullet.getConnectionInfo(c)["isConnected"]]
+
+    before = connected()
+    with pytest.raises(ValueError):
+        gym.make("LampPretrain-v0", n_objects=0)
+    with pytest.raises(TypeError):
+        gym.make("LampReachTarget-v0", no_such_setting=1)
+    assert connected() == before
+
+
+def test_six_objects_always_keep_their_clearance():
+    """A crowded layout is drawn again rather than keeping a spot too close to another."""
+    from lamp_envs.tasks.pretrain import CLEARANCE
+
+    env = gym.make("LampPretrain-v0", image_size=16, n_objects=6, randomize_textures=False)
+    task = env.unwrapped.task
+    for seed in range(400):  # the old draw left about 1 in 80 six-object layouts crowded
+        layout = task._layout(np.random.default_rng(seed))
+        spots = np.array([xy for xy, _ in layout])
+        gaps = np.linalg.norm(spots[:, None] - spots[None], axis=-1) + np.eye(6)
+        assert len(layout) == 6 and gaps.min() >= CLEARANCE
+    env.close()
 
 
 @pytest.mark.parametrize("folder", ["missing", "empty"])
