@@ -5,6 +5,7 @@ why it cannot (an ``ArgumentTypeError``, which argparse prints with the option's
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -33,4 +34,10 @@ def non_negative_int(text: str) -> int:
     return checked(text, int, "an integer", lambda value: value >= 0, ">= 0")
 
 
-__all__ = ["checked", "non_negative_int", "positive_int"]
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (a learning rate, a scale)."""
+    finite = lambda value: 0 < value < math.inf  # noqa: E731
+    return checked(text, float, "a number", finite, "positive and finite")
+
+
+__all__ = ["checked", "non_negative_int", "positive_float", "positive_int"]

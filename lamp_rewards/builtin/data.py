@@ -84,8 +84,9 @@ def rollout(
 ) -> tuple[np.ndarray, np.ndarray, bool, dict]:
     """Frames (every ``stride``-th step and the last), their steps, success and the last info.
 
-    The expert stops ``HOLD_STEPS`` after its first success (or at the time limit); a random
-    episode runs a random length of temporally smoothed random actions, so it moves like a robot.
+    An expert runs to the time limit and a random episode a random length of temporally smoothed
+    random actions (so it moves like a robot); either stops ``HOLD_STEPS`` after its first
+    success.
     """
     obs, info = env.reset(seed=seed)
     policy = lamp_envs.make_expert(env) if expert else None
@@ -105,7 +106,7 @@ def rollout(
         if step % stride == 0 or last:
             frames.append(obs["image_front"])
             steps.append(step)
-        if last and expert:
+        if last:
             break
     return np.stack(frames), np.asarray(steps, np.int16), bool(info["is_success"]), info
 
@@ -223,7 +224,8 @@ def generate(
     env_ids: tuple[str, ...] = ALL_IDS,
     progress: bool = True,
 ) -> list[Path]:
-    """Write one shard per env id into ``out``; returns their paths."""
+    """Write one shard per env id into ``out`` (none for an env given no episodes); returns
+    their paths."""
     check_run_seed(seed)
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
@@ -233,6 +235,9 @@ def generate(
         else (episodes_per_task, random_per_task)
         for e in env_ids
     }
+    counts = {e: n for e, n in counts.items() if sum(n)}
+    if not counts:
+        raise ValueError("no episodes to generate: every count is 0")
     total = sum(a + b for a, b in counts.values())
     paths = []
     with tqdm(total=total, desc="episodes", disable=not progress) as bar:

@@ -28,11 +28,17 @@ import torch
 from scipy.stats import spearmanr
 from tqdm import tqdm
 
-from lamp_envs.arguments import positive_int
+from lamp_envs.arguments import checked
 from lamp_rewards.builtin.data import DOWNSTREAM_IDS, eval_seed, rollout
 from lamp_rewards.models import RewardModel, load_reward_model
 
 RANDOM_SEED_OFFSET = 5_000  # random-action evaluation episodes: eval_seed(env, 5000 + i)
+
+
+def held_out_episodes(text: str) -> int:
+    """``--episodes``: more than RANDOM_SEED_OFFSET would reuse the random episodes' seeds."""
+    return checked(text, int, "an integer", lambda n: 1 <= n <= RANDOM_SEED_OFFSET,
+                   f"from 1 to {RANDOM_SEED_OFFSET}")  # fmt: skip
 
 
 @dataclass
@@ -162,7 +168,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--model", default="builtin", help="registered reward model name")
     parser.add_argument("--checkpoint", default=None, help="its local checkpoint (if it needs one)")
     parser.add_argument(
-        "--episodes", type=positive_int, default=10, help="held-out episodes per task"
+        "--episodes", type=held_out_episodes, default=10,
+        help=f"held-out episodes per task (at most {RANDOM_SEED_OFFSET})",
     )
     parser.add_argument("--out", default="builtin_eval", help="folder for the table and figure")
     parser.add_argument("--device", default=None, help="torch device (default: a GPU if any)")

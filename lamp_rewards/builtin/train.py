@@ -33,7 +33,7 @@ import torch
 from torch.nn import functional
 from tqdm import tqdm
 
-from lamp_envs.arguments import non_negative_int, positive_int
+from lamp_envs.arguments import non_negative_int, positive_float, positive_int
 from lamp_rewards.builtin.data import PRETRAIN_ID, Episode, load_shards
 from lamp_rewards.models.builtin import DEFAULT_CONFIG, BuiltinNet, MiniLM, save_checkpoint
 from lamp_rewards.models.precision import bf16_pays
@@ -95,6 +95,14 @@ class Dataset:
         self.envs = [env for env in envs if len(self.positives[env]) and len(self.failures[env])]
         if not self.envs:
             raise ValueError("training needs, for some env, successful and failed episodes")
+        for pretrain in sorted(set(self.pretrain)):
+            domain = self.pool_pretrain == pretrain
+            if len(set(self.pool_group[domain])) < 2:
+                kind = "pretraining object classes" if pretrain else "downstream tasks"
+                raise ValueError(
+                    f"training needs sentences of at least two {kind} to mismatch an episode's "
+                    "instruction with: add the data of another env"
+                )
 
     def mismatched(self, episode: int, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` sentences the episode does not fulfil: half from its own scene's other objects
@@ -271,7 +279,8 @@ def main(argv: list[str] | None = None) -> None:
         help="batch size (default %(default)s)",
     )
     parser.add_argument(
-        "--lr", type=float, default=TrainConfig.lr, help="Adam learning rate (default %(default)s)"
+        "--lr", type=positive_float, default=TrainConfig.lr,
+        help="Adam learning rate (default %(default)s)",
     )
     args = parser.parse_args(argv)
     config = TrainConfig(steps=args.steps, batch=args.batch, lr=args.lr, seed=args.seed)

@@ -62,6 +62,8 @@ def frames_to_tensor(frames: np.ndarray, device: torch.device) -> torch.Tensor:
         raise ValueError(f"frames must be uint8 [N, H, W, 3], got shape {array.shape}")
     if array.dtype != np.uint8:
         raise ValueError(f"frames must be uint8 (0-255), got {array.dtype}")
+    if not len(array):
+        raise ValueError("frames is empty: give at least one frame")
     tensor = torch.from_numpy(np.ascontiguousarray(array)).to(device)
     return tensor.permute(0, 3, 1, 2).float().contiguous(memory_format=torch.channels_last)
 

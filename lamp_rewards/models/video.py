@@ -7,10 +7,11 @@ agent's history so far and the instruction's text embedding:
 
 :func:`frame_indices` gives the frames: the paper's ``k * i // 8`` for ``k = 1..8`` by default, or
 the reference code's ``ceil(linspace(0, i, 8))`` (``sampling="reference"``), which always starts
-at the first frame. While the history has fewer than 8 frames the clip pads itself by repeating
-frames, as ceil of a linspace over fewer than 8 integers naturally does; it rounds up, so the
-repeats are of later frames: ``i = 1`` gives ``[0, 1, 1, 1, 1, 1, 1, 1]``, ``i = 0`` the first
-frame 8 times. Both samplings end at the current frame and never look ahead.
+at the first frame. While the history has fewer than 8 frames both pad the clip by repeating
+frames: the paper's rounds down, so the repeats are of earlier frames (``i = 1`` gives
+``[0, 0, 0, 0, 0, 0, 0, 1]``), the reference's rounds up, so they are of later ones (``[0, 1, 1,
+1, 1, 1, 1, 1]``); ``i = 0`` gives the first frame 8 times. Both end at the current frame and
+never look ahead.
 
 X-CLIP, faithfully: the score is X-CLIP's ``logits_per_video`` before the logit scale, computed
 as ``XCLIPModel.forward`` does: frames -> cross-frame vision tower -> visual projection ->

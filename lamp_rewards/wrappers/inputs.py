@@ -166,10 +166,19 @@ def with_lang(obs: Any, embedding: np.ndarray, dict_obs: bool) -> dict[str, Any]
 def task_prompts(env: gym.Env | VectorEnv, prompts: Prompts) -> Prompts:
     """``prompts``, or on a lamp downstream task given none, the task's own instructions: task
     envs report no ``info["objects"]`` for the paper's prompt styles to describe."""
-    spec = getattr(env, "spec", None)
-    if prompts is None and spec is not None and spec.id in lamp_envs.TASK_ENV_IDS:
-        return lamp_envs.instructions(spec.id)
+    if prompts is None and (env_id := _env_id(env)) in lamp_envs.TASK_ENV_IDS:
+        return lamp_envs.instructions(env_id)
     return prompts
+
+
+def _env_id(env: gym.Env | VectorEnv) -> str | None:
+    """The id ``env`` was made with; for a vector env built from its sub-envs (no spec of its
+    own), theirs where they share one."""
+    spec = getattr(env, "spec", None)
+    if spec is None and isinstance(env, VectorEnv):
+        ids = {s.id for s in env.get_attr("spec") if s is not None}
+        return ids.pop() if len(ids) == 1 else None
+    return None if spec is None else spec.id
 
 
 def _prompt_rng(wrapper_seed: int | None, reset_seed: int) -> np.random.Generator:

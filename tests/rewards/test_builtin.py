@@ -67,6 +67,61 @@ def test_tiny_data_and_training_write_a_loadable_checkpoint(tmp_path) -> None:
     assert rewards.shape == (len(episodes[0].frames),) and np.isfinite(rewards).all()
 
 
+class SucceedsAtStep5:
+    """An env whose episode succeeds from its 5th step on, whatever the actions."""
+
+    def reset(self, seed=None):
+        self.t = 0
+        return {"image_front": np.zeros((4, 4, 3), np.uint8)}, {"is_success": False}
+
+    def step(self, action):
+        self.t += 1
+        obs = {"image_front": np.full((4, 4, 3), self.t, np.uint8)}
+        return obs, 0.0, False, False, {"is_success": self.t >= 5}
+
+
+@pytest.mark.parametrize("expert", [False, True])
+def test_an_episode_stops_holding_its_success(monkeypatch, expert) -> None:
+    """Random episodes kept every frame after the hold once they succeeded; both kinds now end
+    HOLD_STEPS (12) after the first success, frames every stride and the last."""
+    monkeypatch.setattr(lamp_envs, "make_expert", lambda env: lambda obs: np.zeros(4))
+
+    class EightyStepsLong:  # a random episode's length is drawn by rng.integers
+        uniform = np.random.default_rng(0).uniform
+
+        def integers(self, *args):
+            return 80
+
+    _, steps, success, _ = rollout(SucceedsAtStep5(), 0, expert, EightyStepsLong(), stride=3)
+    assert success and steps.tolist() == [0, 3, 6, 9, 12, 15, 17]
+
+
+def test_frames_must_not_be_empty(shipped) -> None:
+    with pytest.raises(ValueError, match="frames is empty"):
+        shipped.encode_frames(np.zeros((0, 64, 64, 3), np.uint8))
+
+
+def test_training_data_of_one_task_alone_is_refused() -> None:
+    """Its episodes' instructions have nothing to be mismatched with (it used to fail at the
+    first batch)."""
+    from lamp_rewards.builtin.data import Episode
+    from lamp_rewards.builtin.train import Dataset
+
+    frames = np.zeros((3, 64, 64, 3), np.uint8)
+    episodes = [
+        Episode("LampReachTarget-v0", seed, frames, np.arange(3), success, True, ["reach it"])
+        for seed, success in ((0, True), (1, False))
+    ]
+    encoder = lambda texts: torch.zeros(len(texts), 8)  # noqa: E731
+    with pytest.raises(ValueError, match="at least two downstream tasks"):
+        Dataset(episodes, encoder)
+
+
+def test_no_episodes_to_generate_is_refused(tmp_path) -> None:
+    with pytest.raises(ValueError, match="no episodes to generate"):
+        generate(tmp_path, 0, 0, 0, pretrain_episodes=0, progress=False)
+
+
 def test_missing_or_malformed_weights_are_clear_errors(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match="python -m lamp_rewards.builtin"):
         load(tmp_path / "absent.pt")

@@ -462,6 +462,18 @@ def test_on_a_lamp_task_the_default_prompts_are_the_tasks_instructions():
     assert explicit.reset(seed=0)[1]["instruction"] == "press it"
 
 
+def test_a_hand_built_vector_env_of_a_task_gets_the_tasks_instructions():
+    """A SyncVectorEnv made from callables has no spec of its own; its sub-envs' is used."""
+    envs = gym.vector.SyncVectorEnv(
+        [lambda: gym.make("LampReachTarget-v0", image_size=32, max_episode_steps=3)] * 2
+    )
+    assert envs.spec is None
+    wrapped = VectorLanguageRewardWrapper(envs, ColourTestDouble(), seed=0)
+    _, info = wrapped.reset(seed=0)
+    assert set(info["instruction"]) <= set(lamp_envs.instructions("LampReachTarget-v0"))
+    wrapped.close()
+
+
 def test_lang_embedding_is_bounded_by_what_the_model_produces():
     """Unit-norm embeddings in [-1, 1], so Gymnasium's checker has no infinite bound to warn of."""
     import warnings

@@ -1,0 +1,32 @@
+"""lamp_envs.arguments: the argparse types every command line shares."""
+
+import argparse
+
+import pytest
+
+from lamp_envs.arguments import non_negative_int, positive_float, positive_int
+
+
+@pytest.mark.parametrize(
+    ("kind", "text", "value"),
+    [(positive_int, "3", 3), (non_negative_int, "0", 0), (positive_float, "3e-4", 3e-4)],
+)
+def test_good_words_become_values(kind, text, value):
+    assert kind(text) == value
+
+
+@pytest.mark.parametrize(
+    ("kind", "text", "message"),
+    [
+        (positive_int, "0", "must be positive, got 0"),
+        (positive_int, "2.5", "'2.5' is not an integer"),
+        (non_negative_int, "-1", "must be >= 0, got -1"),
+        (positive_float, "0", "must be positive and finite, got 0"),
+        (positive_float, "nan", "must be positive and finite, got nan"),
+        (positive_float, "inf", "must be positive and finite, got inf"),
+        (positive_float, "fast", "'fast' is not a number"),
+    ],
+)
+def test_bad_words_say_why(kind, text, message):
+    with pytest.raises(argparse.ArgumentTypeError, match=f"^{message}$"):
+        kind(text)
