@@ -59,7 +59,7 @@ def lowpoly_urdf() -> str:
     """Write (once per process) pybullet_data's Panda URDF with low-poly visual meshes.
 
     The stock visual meshes hold about 100k triangles, each of which TinyRenderer rasterises;
-    ours (decimated collision meshes, ``scripts/make_lowpoly_panda.py``) hold about 1.5k and look
+    ours (decimated collision meshes, ``scripts/make_lowpoly_panda.py``) hold about 1.1k and look
     like a Panda at 64x64. Collision meshes stay pybullet_data's.
     """
     root = os.path.join(pybullet_data.getDataPath(), "franka_panda")
