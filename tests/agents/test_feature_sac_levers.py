@@ -111,7 +111,8 @@ class Counter(gym.Env):
     def step(self, action):
         self.t += 1
         obs = np.array([self.t], np.float32)
-        return obs, 10.0 ** (self.t - 1), False, self.t == 5, {"t": self.t}
+        info = {"t": self.t, "eval_reward": 2.0 ** self.t}  # a per-step score, as pretraining's
+        return obs, 10.0 ** (self.t - 1), False, self.t == 5, info
 
 
 def test_action_repeat_sums_rewards_and_stops_where_the_episode_ends():
@@ -122,6 +123,8 @@ def test_action_repeat_sums_rewards_and_stops_where_the_episode_ends():
     assert [float(r[0][0]) for r in results] == [2, 4, 5]
     assert [r[3] for r in results] == [False, False, True]
     assert [r[4]["env_steps"] for r in results] == [2, 2, 1]
+    assert [r[4]["eval_reward"] for r in results] == [2 + 4, 8 + 16, 32]  # summed like rewards
+    assert [r[4]["t"] for r in results] == [2, 4, 5]  # the rest of the info is the last step's
     with pytest.raises(ValueError, match="repeat"):
         ActionRepeat(Counter(), 0)
 
