@@ -7,7 +7,8 @@ A run's logdir holds::
     curve.csv     one row per greedy evaluation (:data:`CURVE_COLUMNS`, :class:`CurveLog`)
     done.json     written when the run has ended: its env steps and last evaluation
     the agent's checkpoint, written at every evaluation (and by MWM more often): feature-SAC
-    ``model.zip`` and ``replay.npz``; PPO ``model.zip``; MWM ``checkpoint.pt`` and ``replay/``
+    ``model.zip`` and ``replay.npz`` (and a pretraining's novelty model, ``env_state.pt``); PPO
+    ``model.zip``; MWM ``checkpoint.pt`` and ``replay/``
     (and its training log ``metrics.csv``)
 
 Re-running the command that made a logdir does nothing where ``done.json`` is there, and

@@ -16,6 +16,7 @@ learns. The agent's reward becomes ``r_env + scale * r_novelty`` (``"add"``) or
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -90,6 +91,27 @@ class FeatureDisagreementVecEnv(VecEnvWrapper):
         x, target = torch.as_tensor(self.inputs[index]), torch.as_tensor(self.targets[index])
         feat, action = x[:, : -self.action_dim], x[:, -self.action_dim :]
         return self.ensemble.update(feat, action, target)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The ensemble (with its optimizer), the novelty statistics and the stored
+        transitions, as tensors and numbers (``torch.load(..., weights_only=True)`` reads
+        it): what a resumed pretraining needs to score novelty as before."""
+        return {
+            "ensemble": self.ensemble.state_dict(),
+            "novelty_rms": self.novelty_rms.state_dict(),
+            "inputs": torch.from_numpy(self.inputs[: self.stored].copy()),
+            "targets": torch.from_numpy(self.targets[: self.stored].copy()),
+            "cursor": self.cursor, "steps": self.steps,
+        }  # fmt: skip
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.ensemble.load_state_dict(state["ensemble"])
+        self.novelty_rms.load_state_dict(state["novelty_rms"])
+        stored = len(state["inputs"])
+        if stored > len(self.inputs):
+            raise ValueError(f"{stored} stored transitions exceed the buffer's {len(self.inputs)}")
+        self.inputs[:stored], self.targets[:stored] = state["inputs"], state["targets"]
+        self.stored, self.cursor, self.steps = stored, int(state["cursor"]), int(state["steps"])
 
     # --- the VecEnv API ---------------------------------------------------------------------
 

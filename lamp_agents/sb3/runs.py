@@ -8,7 +8,9 @@ code from the file, :mod:`lamp_agents.sb3.safe_load`). An off-policy agent also 
 replay buffer at every evaluation, ``replay.npz`` beside ``model.zip``
 (:mod:`lamp_agents.sb3.replay_file`), and gets it back, so its updates go on at once; where the
 replay is missing or of another step than the model (a kill between the two writes), its buffer
-starts empty and is refilled for ``learning_starts`` steps of random actions first.
+starts empty and is refilled for ``learning_starts`` steps of random actions first. A training
+env whose wrappers learn (pretraining's novelty models) saves them too, ``env_state.pt``
+(:mod:`lamp_agents.sb3.env_state`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from tqdm import tqdm
 
 from lamp_agents.common.files import replacing
 from lamp_agents.common.runs import CurveLog, OpenRun, RunResult, evaluation_at
+from lamp_agents.sb3.env_state import ENV_STATE_FILE, load_env_state, save_env_state
 from lamp_agents.sb3.evaluation import StepReporter, evaluate, progress_bar
 from lamp_agents.sb3.replay_file import REPLAY_FILE, can_save, load_replay, save_replay, saved_step
 from lamp_agents.sb3.safe_load import load_into, read_model
@@ -56,6 +59,7 @@ def _resume(agent: BaseAlgorithm, logdir: Path) -> None:
     saved = read_model(logdir / MODEL_FILE)
     load_into(agent, saved)
     agent.num_timesteps = int(saved.plain("num_timesteps"))
+    load_env_state(agent.get_env(), logdir / ENV_STATE_FILE, agent.num_timesteps)
     if not isinstance(agent, OffPolicyAlgorithm):
         return
     if agent.num_timesteps > agent.learning_starts:  # the first update round, and with it a
@@ -99,6 +103,7 @@ def learn(
                        f"return {row['return']:8.2f}  {row['seconds']:6.0f} s")  # fmt: skip
         with replacing(path) as tmp:
             agent.save(tmp)
+        save_env_state(agent.get_env(), run.logdir / ENV_STATE_FILE, agent.num_timesteps)
         if _keeps_replay(agent):
             save_replay(agent.replay_buffer, run.logdir / REPLAY_FILE, agent.num_timesteps)
 

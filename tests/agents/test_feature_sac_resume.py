@@ -183,3 +183,97 @@ def test_a_resumed_finetuning_does_not_warm_its_critics_up_again(tmp_path, monke
     monkeypatch.setattr(CurveLog, "write", write)
     agent = train.finetune(TASK, logdir, steps, pretrained, **settings).agent
     assert agent._n_updates == steps - every  # this attempt's: one per step, no second warm-up
+
+
+def _copied(state):
+    """A nested state dict with its tensors cloned (the wrappers' own arrays change on)."""
+    if isinstance(state, dict):
+        return {key: _copied(value) for key, value in state.items()}
+    return state.clone() if hasattr(state, "clone") else state
+
+
+def _assert_same(a, b, where=""):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            _assert_same(a[key], b[key], f"{where}.{key}")
+    elif hasattr(a, "shape"):
+        assert a.shape == b.shape and (a == b).all(), where
+    else:
+        assert a == b, where
+
+
+@pytest.mark.parametrize("novelty", ["p2e", "rnd"])
+def test_a_killed_pretraining_resumes_with_its_novelty_model(tmp_path, monkeypatch, novelty):
+    """The novelty model lives in the env's wrappers, not in model.zip: it is saved beside it
+    and loaded back, so new transitions are scored by the model that scored the replay."""
+    from lamp_agents.sb3.env_state import ENV_STATE_FILE, stateful_wrappers
+
+    config = get_config("tiny", max_episode_steps=10, learning_starts=10, novelty=novelty)
+    logdir, every, write = tmp_path / "pre", 20, CurveLog.write
+    saved, loaded = {}, []
+    save, load = sb3_runs.save_env_state, sb3_runs.load_env_state
+
+    def saving(venv, path, step):
+        saved[step] = [_copied(w.state_dict()) for w in stateful_wrappers(venv)]
+        save(venv, path, step)
+
+    def loading(venv, path, step):
+        assert load(venv, path, step)
+        loaded.append((step, [_copied(w.state_dict()) for w in stateful_wrappers(venv)]))
+
+    def dying(self, step, scores):
+        if step == 2 * every:
+            raise Killed
+        return write(self, step, scores)
+
+    monkeypatch.setattr(sb3_runs, "save_env_state", saving)
+    monkeypatch.setattr(sb3_runs, "load_env_state", loading)
+    monkeypatch.setattr(CurveLog, "write", dying)
+    with pytest.raises(Killed):
+        train.pretrain(PRETRAIN_ENV_ID, logdir, 60, config, eval_every=every, progress=False)
+    assert list(saved) == [every] and (logdir / ENV_STATE_FILE).is_file()
+    monkeypatch.setattr(CurveLog, "write", write)
+    train.pretrain(PRETRAIN_ENV_ID, logdir, 60, config, eval_every=every, progress=False)
+    ((step, states),) = loaded
+    assert step == every and len(states) == 1
+    _assert_same(saved[every][0], states[0])
+    assert states[0]["steps"] == every  # the wrapper's own count goes on from the checkpoint
+
+
+def test_an_env_state_of_another_step_is_not_loaded(tmp_path, caplog):
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecMonitor
+
+    from lamp_agents.sb3.env_state import load_env_state, save_env_state, stateful_wrappers
+
+    class Learns(VecEnvWrapper):
+        def __init__(self, venv, value):
+            super().__init__(venv)
+            self.value = value
+
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            return self.venv.step_wait()
+
+        def state_dict(self):
+            return {"value": self.value}
+
+        def load_state_dict(self, state):
+            self.value = state["value"]
+
+    def chain(value):  # a learning wrapper under a plain one: found through it, once
+        return VecMonitor(Learns(DummyVecEnv([lambda: gym.make("CartPole-v1")]), value))
+
+    path = tmp_path / "env_state.pt"
+    save_env_state(chain(3), path, step=20)
+    assert len(stateful_wrappers(chain(0))) == 1
+    resumed = chain(0)
+    assert load_env_state(resumed, path, step=20) and stateful_wrappers(resumed)[0].value == 3
+    other = chain(0)
+    assert not load_env_state(other, path, step=40) and stateful_wrappers(other)[0].value == 0
+    assert "restart untrained" in caplog.text
+    save_env_state(DummyVecEnv([lambda: gym.make("CartPole-v1")]), tmp_path / "none.pt", step=1)
+    assert not (tmp_path / "none.pt").exists()  # nothing learns: no file
