@@ -22,6 +22,22 @@ class Killed(BaseException):
     """What the first attempt dies of (a BaseException: nothing catches it on the way)."""
 
 
+CURVE_WRITE = CurveLog.write
+
+
+def kill_at_evaluation(monkeypatch, step: int) -> None:
+    """The run dies as it writes the evaluation of ``step``, after the earlier evaluations'
+    checkpoints; ``monkeypatch.setattr(CurveLog, "write", CURVE_WRITE)`` lets the next
+    attempt live."""
+
+    def dying(self, at, scores):
+        if at == step:
+            raise Killed
+        return CURVE_WRITE(self, at, scores)
+
+    monkeypatch.setattr(CurveLog, "write", dying)
+
+
 def add(buffer, t, reward):
     """One transition of an episode that goes on: observation ``t``, next ``t + 1``."""
     buffer.add(
@@ -106,7 +122,7 @@ def test_a_killed_run_resumes_with_its_replay_and_no_random_refill(tmp_path, mon
     config = get_config("tiny", max_episode_steps=10, learning_starts=10)
     logdir, steps, every = tmp_path / "run", 60, 20
     saves, loads = [], []
-    save, load, write = sb3_runs.save_replay, sb3_runs.load_replay, CurveLog.write
+    save, load = sb3_runs.save_replay, sb3_runs.load_replay
 
     def saving(buffer, path, num_timesteps):
         saves.append((num_timesteps, arrays(buffer)))
@@ -116,18 +132,13 @@ def test_a_killed_run_resumes_with_its_replay_and_no_random_refill(tmp_path, mon
         load(buffer, path)
         loads.append(arrays(buffer))
 
-    def dying(self, step, scores):  # the second evaluation kills the run, after the first's
-        if step == 2 * every:  # checkpoint and replay
-            raise Killed
-        return write(self, step, scores)
-
     monkeypatch.setattr(sb3_runs, "save_replay", saving)
     monkeypatch.setattr(sb3_runs, "load_replay", loading)
-    monkeypatch.setattr(CurveLog, "write", dying)
+    kill_at_evaluation(monkeypatch, 2 * every)  # after the first's checkpoint and replay
     with pytest.raises(Killed):
         train.train_from_scratch(TASK, logdir, steps, config, eval_every=every, progress=False)
     assert [step for step, _ in saves] == [every] and saved_step(logdir / REPLAY_FILE) == every
-    monkeypatch.setattr(CurveLog, "write", write)
+    monkeypatch.setattr(CurveLog, "write", CURVE_WRITE)
 
     result = train.train_from_scratch(TASK, logdir, steps, config, eval_every=every,
                                       progress=False)  # fmt: skip
@@ -146,14 +157,8 @@ def test_a_replay_of_another_step_than_the_model_is_refilled(tmp_path, monkeypat
     """A kill between model.zip and replay.npz leaves them of two steps: the buffer starts
     empty and is refilled, as for a run saved without its replay."""
     config = get_config("tiny", max_episode_steps=10, learning_starts=10)
-    logdir, write = tmp_path / "run", CurveLog.write
-
-    def dying(self, step, scores):
-        if step == 40:
-            raise Killed
-        return write(self, step, scores)
-
-    monkeypatch.setattr(CurveLog, "write", dying)
+    logdir = tmp_path / "run"
+    kill_at_evaluation(monkeypatch, 40)
     with pytest.raises(Killed):
         train.train_from_scratch(TASK, logdir, 60, config, eval_every=20, progress=False)
     monkeypatch.undo()
@@ -169,18 +174,11 @@ def test_a_resumed_finetuning_does_not_warm_its_critics_up_again(tmp_path, monke
     config = get_config("tiny", max_episode_steps=10, learning_starts=10)
     pretrained, logdir, steps, every, warmup = tmp_path / "pre", tmp_path / "run", 60, 20, 7
     train.pretrain(PRETRAIN_ENV_ID, pretrained, 20, config, eval_every=20, progress=False)
-    write = CurveLog.write
-
-    def dying(self, step, scores):
-        if step == 2 * every:
-            raise Killed
-        return write(self, step, scores)
-
-    monkeypatch.setattr(CurveLog, "write", dying)
+    kill_at_evaluation(monkeypatch, 2 * every)
     settings = {"eval_every": every, "progress": False, "critic_warmup": warmup}
     with pytest.raises(Killed):
         train.finetune(TASK, logdir, steps, pretrained, **settings)
-    monkeypatch.setattr(CurveLog, "write", write)
+    monkeypatch.setattr(CurveLog, "write", CURVE_WRITE)
     agent = train.finetune(TASK, logdir, steps, pretrained, **settings).agent
     assert agent._n_updates == steps - every  # this attempt's: one per step, no second warm-up
 
@@ -210,7 +208,7 @@ def test_a_killed_pretraining_resumes_with_its_novelty_model(tmp_path, monkeypat
     from lamp_agents.sb3.env_state import ENV_STATE_FILE, stateful_wrappers
 
     config = get_config("tiny", max_episode_steps=10, learning_starts=10, novelty=novelty)
-    logdir, every, write = tmp_path / "pre", 20, CurveLog.write
+    logdir, every = tmp_path / "pre", 20
     saved, loaded = {}, []
     save, load = sb3_runs.save_env_state, sb3_runs.load_env_state
 
@@ -222,18 +220,13 @@ def test_a_killed_pretraining_resumes_with_its_novelty_model(tmp_path, monkeypat
         assert load(venv, path, step)
         loaded.append((step, [_copied(w.state_dict()) for w in stateful_wrappers(venv)]))
 
-    def dying(self, step, scores):
-        if step == 2 * every:
-            raise Killed
-        return write(self, step, scores)
-
     monkeypatch.setattr(sb3_runs, "save_env_state", saving)
     monkeypatch.setattr(sb3_runs, "load_env_state", loading)
-    monkeypatch.setattr(CurveLog, "write", dying)
+    kill_at_evaluation(monkeypatch, 2 * every)
     with pytest.raises(Killed):
         train.pretrain(PRETRAIN_ENV_ID, logdir, 60, config, eval_every=every, progress=False)
     assert list(saved) == [every] and (logdir / ENV_STATE_FILE).is_file()
-    monkeypatch.setattr(CurveLog, "write", write)
+    monkeypatch.setattr(CurveLog, "write", CURVE_WRITE)
     train.pretrain(PRETRAIN_ENV_ID, logdir, 60, config, eval_every=every, progress=False)
     ((step, states),) = loaded
     assert step == every and len(states) == 1
