@@ -25,8 +25,8 @@ SEED = re.compile(r"_seed(\d+)$")
 def gather(
     out: Path, task: str, runs: list[tuple[str, Path]], until: int | None = None
 ) -> int:
-    """Record each finished run (one whose folder holds its curve), its evaluations up to
-    ``until`` env steps if given; returns how many were new."""
+    """Record each run that has evaluations (a run not yet evaluated is left for a later
+    call), its evaluations up to ``until`` env steps if given; returns how many were new."""
     out.mkdir(parents=True, exist_ok=True)
     new = 0
     for arm, folder in runs:
@@ -34,6 +34,8 @@ def gather(
         if match is None:
             raise ValueError(f"{folder}: its name does not end in _seedN")
         _, evaluations = read_run_curves(folder)
+        if not len(evaluations.get("step", ())):
+            continue  # not yet evaluated: recorded once it is
         if until is not None:
             kept = evaluations["step"] <= until
             if not kept.any():

@@ -62,5 +62,7 @@ def test_until_compares_runs_at_a_common_budget(tmp_path):
     assert [row.split(",")[3] for row in results[1:]] == ["1000", "2000", "1000", "2000"]
     done = (out / "runs_done.csv").read_text().splitlines()
     assert done[2] == "scratch,LampPickUpCup-v0,1,2000,120.0"
+    fresh = write_run(tmp_path / "fresh_seed2", [])  # started, not yet evaluated: left for later
+    assert gather(out, "LampPickUpCup-v0", [("scratch", fresh)]) == 0
     with pytest.raises(ValueError, match="no evaluation at or before step 500"):
         gather(tmp_path / "other", "LampPickUpCup-v0", [("scratch", long)], until=500)
