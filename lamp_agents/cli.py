@@ -162,7 +162,8 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int, finetune: bool =
     hidden = argparse.SUPPRESS
     parser.add_argument("--preset", help=hidden if finetune else "the agent's preset (see below)")
     parser.add_argument(
-        "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override config fields"
+        "--set", nargs="+", action="extend", default=[], metavar="FIELD=VALUE",
+        help="override config fields (repeatable: every --set given applies)",
     )
     parser.add_argument(
         "--steps", type=positive_int, default=steps, help=f"env steps in all (default {steps})"
@@ -231,7 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="the agent every arm uses",
     )  # fmt: skip
     exp.add_argument(
-        "--set", nargs="+", default=[], metavar="FIELD=VALUE", help="override agent config fields"
+        "--set", nargs="+", action="extend", default=[], metavar="FIELD=VALUE",
+        help="override agent config fields (repeatable: every --set given applies)",
     )
     exp.add_argument(
         "--tasks", nargs="+", help=f"downstream env ids among {', '.join(TASK_IDS)} (default: "
@@ -255,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the lamp arm's novelty weights, e.g. 0.5 0.9 (p2e is alpha 1, vlm alpha 0)",
     )  # fmt: skip
     exp.add_argument(
-        "--reward-checkpoint", nargs="+", default=[], metavar="NAME=PATH",
+        "--reward-checkpoint", nargs="+", action="extend", default=[], metavar="NAME=PATH",
         help="local weights of each non-builtin reward model",
     )  # fmt: skip
     exp.add_argument(

@@ -36,6 +36,17 @@ def test_the_run_flags_mean_the_same_for_every_agent() -> None:
         commands.config(args)
 
 
+def test_every_set_given_applies() -> None:
+    """A second --set used to replace the first: eval_episodes=20 was silently dropped."""
+    args = build_parser().parse_args([*RUN, "--set", "eval_episodes=20", "--set", "train_every=2"])
+    config = commands.config(args)
+    assert (config.eval_episodes, config.train_every) == (20, 2)
+    experiment = build_parser().parse_args(
+        ["experiment", "--set", "n_steps=3", "--set", "critic_layer_norm=true"]
+    )
+    assert experiment.set == ["n_steps=3", "critic_layer_norm=true"]
+
+
 def test_plot_options_that_its_logdirs_do_not_take(tmp_path, capsys) -> None:
     experiment, run = tmp_path / "experiment", tmp_path / "run"
     experiment.mkdir()
