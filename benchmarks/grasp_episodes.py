@@ -33,6 +33,7 @@ from lamp_envs.robot import FINGER_JOINTS
 
 UP_CLOSED = np.array([[0.0, 0.0, 1.0, -1.0]], dtype=np.float32)
 HELD_BEFORE_LIFT = 3
+ITEM_NAMES = ("item", "block", "rubbish", "phone")  # what each task calls the body to grasp
 
 
 def finger_contacts(task, item: int) -> str:
@@ -54,7 +55,7 @@ def episode(agent, venv, seed: int, forced_lift: int = 0) -> dict[str, np.ndarra
     ``forced_lift`` steps of :data:`UP_CLOSED` replace the agent's actions from that step."""
     env = venv.envs[0]
     task = env.unwrapped.task
-    item = task.item if hasattr(task, "item") else task.block  # the body to grasp
+    item = next(getattr(task, name) for name in ITEM_NAMES if hasattr(task, name))  # to grasp
     venv.seed(seed)
     obs = venv.reset()
     rest = task.sim.position(item)[2]
