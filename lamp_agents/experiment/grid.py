@@ -104,10 +104,11 @@ PRESETS: dict[str, ExperimentConfig] = {
         name="grasp", pretrain_steps=3_000, finetune_steps=20_000, eval_every=5_000,
         tasks=("LampPickUpCup-v0",), seeds=(0, 1, 2),
     ),
-    # The eight-task table (docs/results/feature_sac_table.md): feature-SAC from scratch on all
-    # eight tasks, three seeds.
+    # The eight-task table: feature-SAC from scratch on all eight tasks, three seeds, at the
+    # budget where the grasp tasks are learned (docs/results/grasping.md; the 20k-step table of
+    # docs/results/feature_sac_table.md learned none): 24 runs of about 40 minutes each here.
     "table": ExperimentConfig(
-        name="table", pretrain_steps=1, finetune_steps=20_000, eval_every=5_000,
+        name="table", pretrain_steps=1, finetune_steps=50_000, eval_every=10_000,
         tasks=TASK_IDS, seeds=(0, 1, 2), arms=("scratch",),
     ),
     # The paper's budgets (Figure 5: 1M pretraining steps; its finetuning axes end near
