@@ -16,8 +16,7 @@ hooks:
   - docs/hooks.py  # <!-- lamp-report PATH --> lines: tables from result files; docstring roles
 exclude_docs: |
   hooks.py
-  results/*/final_success.md
-  results/*/*/final_success.md
+  results/**/final_success.md
 markdown_extensions:
   - admonition
   - pymdownx.details
