@@ -100,13 +100,17 @@ def read_record(logdir: str | Path) -> dict[str, Any] | None:
     return saved
 
 
-def recorded_reward_model(record: Mapping[str, Any], device: str = "cpu") -> RewardModel:
-    """The reward model a run's record names (its instruction was embedded by it), loaded:
-    what a finetuning or a diagnosis of that run must embed with. Records without one are
+def reward_settings(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The reward model (and its checkpoint) a run's record names, which embedded its
+    instruction: what a finetuning of it records and embeds with. Records without one are
     the built-in model's."""
-    return load_reward_model(
-        record.get("reward_model", "builtin"), record.get("reward_checkpoint"), device=device
-    )
+    return {"reward_model": record.get("reward_model", "builtin"),
+            "reward_checkpoint": record.get("reward_checkpoint")}  # fmt: skip
+
+
+def recorded_reward_model(record: Mapping[str, Any], device: str = "cpu") -> RewardModel:
+    """:func:`reward_settings`' model, loaded (for a finetuning or a diagnosis of the run)."""
+    return load_reward_model(*reward_settings(record).values(), device=device)
 
 
 def _flat(record: Mapping[str, Any]) -> dict[str, Any]:

@@ -38,6 +38,7 @@ from lamp_agents.common.runs import (
     check_task,
     finetune_instruction,
     read_record,
+    reward_settings,
     run_once,
     run_record,
 )
@@ -358,7 +359,7 @@ def finetune(
     model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
     config = replace(saved["config"], **overrides)
     _no_demonstrations(config, "finetuning")
-    models = Models(config, saved["reward_model"], saved["reward_checkpoint"], device)
+    models = Models(config, **reward_settings(saved), device=device)
 
     def tune() -> str:
         probe = make_task_venv(env_id, config, models, seed)

@@ -28,6 +28,7 @@ from lamp_agents.common.runs import (
     check_task,
     finetune_instruction,
     recorded_reward_model,
+    reward_settings,
     run_once,
     run_record,
 )
@@ -210,7 +211,7 @@ def finetune(
     state = read_checkpoint(Path(pretrained) / CHECKPOINT)
     config = replace(checkpoint_config(state), **overrides)
     check_device(device)
-    settings = {k: saved.get(k) for k in ("reward_model", "reward_checkpoint")}
+    settings = reward_settings(saved)
     model = recorded_reward_model(saved, device)
     probe_env = make_env(env_id, model, config, instruction=lamp_envs.instructions(env_id)[0])
     agent = MWMAgent(config, probe_env.observation_space, probe_env.action_space, "reward",

@@ -24,6 +24,7 @@ from lamp_agents.common.runs import (
     RunResult,
     check_pretrained,
     check_task,
+    reward_settings,
     run_once,
     run_record,
 )
@@ -233,7 +234,7 @@ def finetune(
     saved = read_run(pretrained)
     config = replace(saved["config"], **overrides)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
-    settings = {k: saved[k] for k in ("reward_model", "reward_checkpoint")}
+    settings = reward_settings(saved)
     record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,
                      seed=seed, device=device, pretrained=str(pretrained),
                      instruction=instruction, tune_instruction=tune_instruction,
