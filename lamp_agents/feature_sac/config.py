@@ -54,6 +54,10 @@ class FeatureSACConfig(SideBySideEvaluation):
     novelty_members: int = 5
     novelty_hidden: tuple[int, ...] = (256, 256)
     alpha: float = 0.9  # r = alpha * r_novelty + (1 - alpha) * r_LAMP
+    # An exploration lever for training on a task (from scratch or finetuning): the same novelty
+    # model's term added to the task's shaped reward, r = r_task + novelty_bonus * r_novelty.
+    # Evaluation episodes score the task's reward alone. 0: plain SAC, no novelty model.
+    novelty_bonus: float = 0.0
     # Finetuning: what the pretrained critics become (FINETUNE_CRITICS; the actor is always kept
     # and trained), and how many critic-only updates come before the first actor update. The
     # default is the winner of the side-by-side comparison in docs/results/finetune_protocols.md;
@@ -109,6 +113,8 @@ class FeatureSACConfig(SideBySideEvaluation):
             raise ValueError(f"novelty must be one of {NOVELTIES}, got {self.novelty!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
+        if self.novelty_bonus < 0:
+            raise ValueError(f"novelty_bonus must be >= 0, got {self.novelty_bonus}")
         fixed = isinstance(self.ent_coef, int | float) and self.ent_coef > 0
         if not fixed and not str(self.ent_coef).startswith("auto"):
             raise ValueError(f"ent_coef must be positive or 'auto[_INIT]', got {self.ent_coef!r}")

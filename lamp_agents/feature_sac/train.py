@@ -91,9 +91,11 @@ def make_task_venv(
     seed: int,
     n_envs: int | None = None,
     instruction: str | None = None,
+    novelty: bool = False,
 ) -> VecEnv:
     """``env_id`` (shaped reward) conditioned on one instruction (default: the task's first),
-    images turned into features."""
+    images turned into features. ``novelty=True`` (a training env) adds
+    ``config.novelty_bonus * r_novelty`` to the reward where that bonus is set."""
     venv = make_instructed_venv(
         env_id,
         models.language,
@@ -103,7 +105,28 @@ def make_task_venv(
         env_kwargs={"max_episode_steps": config.max_episode_steps},
         action_repeat=config.action_repeat,
     )
-    return FrozenFeatureVecEnv(venv, models.encoder)
+    return encode_frames(venv, config, models, config.novelty_bonus if novelty else 0.0, seed)
+
+
+def encode_frames(
+    venv: VecEnv, config: FeatureSACConfig, models: Models, novelty_scale: float, seed: int
+) -> VecEnv:
+    """Frames turned into the encoder's features, with ``novelty_scale * r_novelty`` added to
+    the reward where the scale is positive: feature disagreement (``config.novelty == "p2e"``,
+    on the features) or RND (``"rnd"``, on the front camera's frames)."""
+    if novelty_scale > 0 and config.novelty == "rnd":
+        venv = RNDRewardWrapper(venv, reward_mode="add", scale=novelty_scale, seed=seed)
+    venv = FrozenFeatureVecEnv(venv, models.encoder)
+    if novelty_scale > 0 and config.novelty == "p2e":
+        venv = FeatureDisagreementVecEnv(
+            venv,
+            members=config.novelty_members,
+            hidden=config.novelty_hidden,
+            reward_mode="add",
+            scale=novelty_scale,
+            seed=seed,
+        )
+    return venv
 
 
 def make_pretrain_venv(
@@ -118,8 +141,8 @@ def make_pretrain_venv(
 
     The LAMP term is the language model's reward for a prompt sampled per episode
     (:class:`~lamp_agents.sb3.language.LanguageRewardVecWrapper`, which also adds the prompt's
-    ``lang_embedding``); the novelty term is feature disagreement (``config.novelty == "p2e"``)
-    or RND on the front camera (``"rnd"``). ``novelty=False`` leaves it out (evaluation).
+    ``lang_embedding``); the novelty term is :func:`encode_frames`'. ``novelty=False`` leaves
+    it out (evaluation).
     """
     alpha = config.alpha
     venv: VecEnv = make_vec_env(
@@ -137,20 +160,7 @@ def make_pretrain_venv(
         scale=1 - alpha,
         seed=seed,
     )
-    add_novelty = novelty and alpha > 0
-    if add_novelty and config.novelty == "rnd":
-        venv = RNDRewardWrapper(venv, reward_mode="add", scale=alpha, seed=seed)
-    venv = FrozenFeatureVecEnv(venv, models.encoder)
-    if add_novelty and config.novelty == "p2e":
-        venv = FeatureDisagreementVecEnv(
-            venv,
-            members=config.novelty_members,
-            hidden=config.novelty_hidden,
-            reward_mode="add",
-            scale=alpha,
-            seed=seed,
-        )
-    return venv
+    return encode_frames(venv, config, models, alpha if novelty else 0.0, seed)
 
 
 def new_agent(config: FeatureSACConfig, venv: VecEnv, seed: int, device: str = "cpu") -> SAC:
@@ -196,7 +206,7 @@ def train_from_scratch(
 
     def start(run: OpenRun) -> RunResult:
         models = Models(config, reward_model, reward_checkpoint, device)
-        venv = make_task_venv(env_id, config, models, seed)
+        venv = make_task_venv(env_id, config, models, seed, novelty=True)
         eval_venv = make_task_venv(env_id, config, models, EVAL_SEED_BASE, config.eval_sub_envs)
         agent = new_agent(config, venv, seed, device)
         if config.demo_episodes:
@@ -373,7 +383,7 @@ def finetune(
                      **models.settings)  # fmt: skip
 
     def start(run: OpenRun) -> RunResult:
-        venv = make_task_venv(env_id, config, models, seed, instruction=instruction)
+        venv = make_task_venv(env_id, config, models, seed, instruction=instruction, novelty=True)
         agent = load_into(new_agent(config, venv, seed, device), model_file)
         start_finetuning(agent, config.finetune_critic, config.critic_warmup)
         agent.set_random_seed(seed)
@@ -400,6 +410,7 @@ __all__ = [
     "FeatureSACConfig",
     "Models",
     "choose_instruction",
+    "encode_frames",
     "finetune",
     "get_config",
     "make_pretrain_venv",

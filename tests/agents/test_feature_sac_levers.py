@@ -345,3 +345,45 @@ def test_a_device_this_build_lacks_is_refused_by_the_python_api_before_any_file(
     tiny = mwm_config("tiny")
     with pytest.raises(ValueError, match="mps"):
         MWMAgent(tiny, *lamp_spaces(tiny, 8), device="mps")
+
+
+def chain(venv):
+    """The wrapper classes of ``venv``'s chain, outermost first."""
+    kinds = []
+    while venv is not None:
+        kinds.append(type(venv).__name__)
+        venv = getattr(venv, "venv", None)
+    return kinds
+
+
+def test_the_novelty_bonus_adds_the_scaled_novelty_to_the_task_reward_of_training_envs():
+    config = get_config("tiny", novelty_bonus=0.5, novelty_members=2)
+    models = train.Models(config)
+    explored = train.make_task_venv("LampReachTarget-v0", config, models, seed=3, novelty=True)
+    plain = train.make_task_venv("LampReachTarget-v0", config, models, seed=3)
+    assert chain(explored)[0] == "FeatureDisagreementVecEnv"
+    assert "FeatureDisagreementVecEnv" not in chain(plain)  # evaluation: the task's reward
+    explored.reset(), plain.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        action = rng.uniform(-1, 1, (1, *explored.action_space.shape)).astype(np.float32)
+        _, bonus_rewards, _, infos = explored.step(action)
+        _, task_rewards, _, _ = plain.step(action)
+        std = explored.novelty_rms.std + 1e-8  # after this step's update, as the wrapper's
+        expected = task_rewards + 0.5 * infos[0]["novelty"] / std
+        assert infos[0]["novelty"] > 0
+        assert bonus_rewards == pytest.approx(expected, rel=1e-5)
+
+
+def test_the_novelty_bonus_wraps_the_novelty_its_config_names_and_none_at_zero(tmp_path):
+    rnd = get_config("tiny", novelty_bonus=0.2, novelty="rnd", max_episode_steps=20,
+                     learning_starts=10)  # fmt: skip
+    agent = train.train_from_scratch(
+        "LampReachTarget-v0", tmp_path / "rnd", 20, rnd, eval_every=10_000, progress=False
+    ).agent
+    assert "RNDRewardWrapper" in chain(agent.get_env())
+    plain = get_config("tiny")
+    venv = train.make_task_venv("LampReachTarget-v0", plain, train.Models(plain), 0, novelty=True)
+    assert not {"RNDRewardWrapper", "FeatureDisagreementVecEnv"} & set(chain(venv))
+    with pytest.raises(ValueError, match="novelty_bonus"):
+        get_config("tiny", novelty_bonus=-0.1)
