@@ -20,6 +20,7 @@ from typing import Any
 
 from lamp_agents.common.arguments import (
     device_name,
+    folder,
     non_negative_int,
     positive_int,
     prompt_style,
@@ -168,7 +169,7 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int, finetune: bool =
     parser.add_argument(
         "--steps", type=positive_int, default=steps, help=f"env steps in all (default {steps})"
     )
-    parser.add_argument("--logdir", required=True, help="the run's folder")
+    parser.add_argument("--logdir", required=True, type=folder, help="the run's folder")
     parser.add_argument(
         "--seed", type=run_seed, default=0,
         help="the run's seed, 0-999 (networks, exploration, training layouts; default 0)",
@@ -264,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--tune-instruction", type=non_negative_int, default=0, metavar="N",
         help="finetune on the best zero-shot of the task's first N instructions",
     )  # fmt: skip
-    exp.add_argument("--logdir", help="(default: lamp_runs/PRESET)")
+    exp.add_argument("--logdir", type=folder, help="(default: lamp_runs/PRESET)")
     exp.add_argument(
         "--workers", type=non_negative_int, default=2,
         help="worker processes (0: in-process); with --backend ray, a local Ray's CPUs",

@@ -32,6 +32,13 @@ def unit_interval(text: str) -> float:
     return checked(text, float, "a number", lambda value: 0 <= value <= 1, "in [0, 1]")
 
 
+def folder(text: str) -> str:
+    """argparse type: a folder's path, not empty (which would mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path: give a folder")
+    return text
+
+
 def device_name(text: str) -> str:
     """argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ...)."""
     from lamp_agents.common.devices import check_device
@@ -43,5 +50,6 @@ def device_name(text: str) -> str:
 
 
 __all__ = [
-    "device_name", "non_negative_int", "positive_int", "prompt_style", "run_seed", "unit_interval",
+    "device_name", "folder", "non_negative_int", "positive_int", "prompt_style", "run_seed",
+    "unit_interval",
 ]  # fmt: skip

@@ -62,6 +62,20 @@ def logdir_kind(logdir: str | Path) -> str | None:
     return None
 
 
+def check_not_foreign(logdir: str | Path) -> None:
+    """A ValueError where ``logdir`` is a folder holding files but nothing of lamp's (no run, no
+    experiment): refused before anything, a lock file included, is written there."""
+    logdir = Path(logdir)
+    if not logdir.is_dir() or logdir_kind(logdir) is not None:
+        return
+    others = sorted(path.name for path in logdir.iterdir() if path.name != LOCK_FILE)
+    if others:
+        shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
+        raise ValueError(
+            f"{logdir} holds files of no lamp run or experiment ({shown}): give another --logdir"
+        )
+
+
 def check_run_logdir(logdir: str | Path, agent: str | None = None) -> None:
     """A ValueError if ``logdir`` is an experiment's, or (given ``agent``) another agent's run's:
     a run there would overwrite or mix with its files."""
@@ -71,6 +85,7 @@ def check_run_logdir(logdir: str | Path, agent: str | None = None) -> None:
             f"{logdir} is a lamp experiment's logdir (its runs have their own folders in it): "
             "give this run another --logdir"
         )
+    check_not_foreign(logdir)
     if agent is not None and kind not in (None, agent):
         raise ValueError(
             f"{logdir} holds a {kind} agent's run: give this {agent} run another --logdir"
@@ -102,6 +117,7 @@ __all__ = [
     "RESULTS_FILE",
     "RUNS_DONE_FILE",
     "LogdirInUse",
+    "check_not_foreign",
     "check_run_logdir",
     "hold_logdir",
     "is_experiment_logdir",

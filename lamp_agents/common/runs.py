@@ -47,6 +47,7 @@ CURVE_COLUMNS = ("step", "success_rate", "return", "eval_return", "seconds")
 EVAL_EVERY = 5_000  # env steps between two evaluations (every run also evaluates at its end)
 MAY_DIFFER = ("device", "version")  # a resumed attempt may run elsewhere, or after an update
 KINDS = ("scratch", "pretrain", "finetune")
+COMMANDS = {"scratch": "train", "pretrain": "pretrain", "finetune": "finetune"}  # the CLI's
 
 
 def package_version() -> str:
@@ -130,6 +131,11 @@ def check_same(logdir: Path, saved: Mapping[str, Any], given: Mapping[str, Any])
         raise OtherRun(
             f"{logdir} holds a run of an older lamp (its config.json is not {SCHEMA}), which "
             "cannot be resumed: give this run another --logdir"
+        )
+    if saved.get("kind") != given.get("kind"):
+        raise OtherRun(
+            f"{logdir} holds a {saved.get('kind')} run, not a {given.get('kind')} one (lamp "
+            f"{COMMANDS.get(saved.get('kind'), '?')} wrote it): give this run another --logdir"
         )
     ours, theirs = _flat(given), _flat(saved)
 

@@ -19,7 +19,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from lamp_agents.common.devices import check_device, is_cuda
-from lamp_agents.common.locks import logdir_kind
+from lamp_agents.common.locks import check_not_foreign, logdir_kind
 from lamp_agents.experiment.backends import BACKENDS, Backend, LocalBackend, run_units
 from lamp_agents.experiment.grid import (
     DEFAULT_REWARD_MODEL,
@@ -120,6 +120,7 @@ def run_experiment(
         raise ValueError(
             f"{logdir} holds a {kind} agent's run, not an experiment: pass another --logdir"
         )
+    check_not_foreign(logdir)
     logdir.mkdir(parents=True, exist_ok=True)
     settings = {  # what runs sharing a logdir agree on (its grid may grow)
         **{k: v for k, v in asdict(config).items() if k not in ("tasks", "seeds", "arms")},

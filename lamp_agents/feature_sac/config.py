@@ -6,6 +6,7 @@ batch) on frozen features; ``PRESETS`` only change what a CPU budget needs.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +21,23 @@ from lamp_agents.common.settings import (
 )
 
 NOVELTIES = ("p2e", "rnd")
+
+
+def check_ent_coef(ent_coef: str | float) -> None:
+    """SAC's temperature: a positive number, ``"auto"``, or ``"auto_INIT"`` with a positive
+    initial value (SB3's forms, refused here rather than at the agent's first update)."""
+    if ent_coef == "auto":
+        return
+    text = ent_coef[len("auto_") :] if str(ent_coef).startswith("auto_") else ent_coef
+    try:
+        value = math.nan if isinstance(ent_coef, bool) else float(text)
+    except (TypeError, ValueError):
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(
+            "ent_coef must be positive, 'auto' or 'auto_INIT' with INIT > 0 (e.g. auto_0.1), "
+            f"got {ent_coef!r}"
+        )
 
 
 @dataclass(frozen=True)
@@ -115,9 +133,7 @@ class FeatureSACConfig(SideBySideEvaluation):
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.novelty_bonus < 0:
             raise ValueError(f"novelty_bonus must be >= 0, got {self.novelty_bonus}")
-        fixed = isinstance(self.ent_coef, int | float) and self.ent_coef > 0
-        if not fixed and not str(self.ent_coef).startswith("auto"):
-            raise ValueError(f"ent_coef must be positive or 'auto[_INIT]', got {self.ent_coef!r}")
+        check_ent_coef(self.ent_coef)
 
     def sac_kwargs(self) -> dict[str, Any]:
         """The arguments of ``stable_baselines3.SAC`` these fields set, but the network sizes

@@ -337,6 +337,21 @@ def read_run(logdir: str | Path) -> dict[str, Any]:
     return saved
 
 
+# The fields that shape the pretrained networks (or what their inputs mean): a finetuning
+# loads those networks, so it keeps them as the pretraining set them.
+NETWORK_FIELDS = ("encoder", "encoder_checkpoint", "net_arch", "lang_dim", "critic_layer_norm",
+                  "critic_dropout")  # fmt: skip
+
+
+def _keeps_the_networks(pretrained: FeatureSACConfig, overrides: dict[str, Any]) -> None:
+    for name in NETWORK_FIELDS:
+        if name in overrides and overrides[name] != getattr(pretrained, name):
+            raise ValueError(
+                f"{name} is the pretraining's ({getattr(pretrained, name)!r}), not "
+                f"{overrides[name]!r}: a finetuning loads the pretrained networks as they are"
+            )
+
+
 def finetune(
     env_id: str,
     logdir: str | Path,
@@ -367,6 +382,7 @@ def finetune(
     pretrained = Path(pretrained)
     saved = read_run(pretrained)
     model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
+    _keeps_the_networks(saved["config"], overrides)
     config = replace(saved["config"], **overrides)
     _no_demonstrations(config, "finetuning")
     models = Models(config, **reward_settings(saved), device=device)

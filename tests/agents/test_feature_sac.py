@@ -173,6 +173,8 @@ def test_bad_settings_are_refused_clearly(tmp_path):
         ("gamma", 1.5, r"gamma must be in \(0, 1\]"),  # was accepted
         ("net_arch", (), "positive layer widths"),
         ("ent_coef", "sometimes", "ent_coef must be positive"),
+        ("ent_coef", "auto_-1", "auto_INIT' with INIT > 0"),  # was SB3's AssertionError
+        ("ent_coef", "autofoo", "ent_coef must be positive"),  # was taken as 1.0
         ("alpha", -0.1, r"alpha must be in \[0, 1\]"),
         ("eval_envs", 0, "eval_envs must be a positive integer"),
         ("n_steps", True, "n_steps must be a positive integer, got True"),  # was taken as 1
@@ -199,6 +201,11 @@ def test_a_tiny_pretrain_then_finetune_runs_through_the_cli(tmp_path, capsys):
     assert [r.split(",")[0] for r in (pre / "curve.csv").read_text().splitlines()] == [
         "step", "40", "60",
     ]  # fmt: skip
+    with pytest.raises(SystemExit) as exit_info:  # was a 24-line state_dict size mismatch
+        main(["finetune", "--checkpoint", str(pre), "--env", "LampReachTarget-v0", "--logdir",
+              str(fin), "--set", "net_arch=64,64", "--no-progress"])  # fmt: skip
+    assert exit_info.value.code == 2 and not fin.exists()
+    assert "net_arch is the pretraining's ((32, 32))" in capsys.readouterr().err
     assert main(["finetune", "--checkpoint", str(pre), "--env", "LampReachTarget-v0",
                  "--steps", "40", "--logdir", str(fin), "--tune-instruction", "2",
                  "--no-progress"]) == 0  # fmt: skip
@@ -227,7 +234,7 @@ def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
         (["--set", "gamma=1.5"], "gamma must be in (0, 1]"),
         # these used to start a run: a traceback in it, or an infinite temperature
         (["--device", "meta"], "meta: lamp runs on cpu, cuda, mps devices only"),
-        (["--set", "ent_coef=inf"], "ent_coef must be positive or 'auto[_INIT]', got 'inf'"),
+        (["--set", "ent_coef=inf"], "ent_coef must be positive, 'auto' or 'auto_INIT'"),
         (["--set", "learning_rate=nan"], "learning_rate must be a finite number, got 'nan'"),
     ]:
         with pytest.raises(SystemExit) as exit_info:

@@ -97,3 +97,36 @@ def test_diagnose_names_what_the_folder_holds(kind, logdirs, capsys):
     what = "an experiment's logdir" if kind == "experiment" else "a feature-sac agent's run"
     assert f"{path} is {what}: lamp diagnose checks an MWM run's folder" in capsys.readouterr().err
     assert unchanged(path, files)
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["train", "--env", "LampReachTarget-v0", *QUICK],
+     ["experiment", "--preset", "tiny", "--arms", "scratch", "--seeds", "0", "--workers", "0",
+      "--no-progress"]],
+)  # fmt: skip
+def test_a_folder_of_other_files_is_refused_and_left_as_it_was(command, tmp_path, capsys):
+    # train refused it after writing its .lock there; experiment did not refuse it at all
+    path = tmp_path / "notes"
+    files = folder(path, {"notes.txt": "mine"})
+    with pytest.raises(SystemExit) as exit_info:
+        main([*command, "--logdir", str(path)])
+    assert exit_info.value.code == 2
+    assert f"{path} holds files of no lamp run or experiment (notes.txt)" in capsys.readouterr().err
+    assert unchanged(path, files)
+
+
+def test_a_run_of_another_kind_is_named_and_an_empty_logdir_refused(tmp_path, capsys):
+    run = tmp_path / "scratch"
+    argv = ["--preset", "tiny", "--steps", "20", "--max-episode-steps", "10", "--no-progress",
+            "--eval-every", "20", "--set", "eval_episodes=1", "--logdir"]  # fmt: skip
+    assert main(["train", "--env", "LampReachTarget-v0", *argv, str(run)]) == 0
+    capsys.readouterr()
+    with pytest.raises(SystemExit):  # it said "prompt_style: not saved (an older lamp's run)"
+        main(["pretrain", *argv, str(run)])
+    err = capsys.readouterr().err
+    assert "holds a scratch run, not a pretrain one (lamp train wrote it)" in err
+    assert "older lamp" not in err
+    with pytest.raises(SystemExit):  # it was the current folder
+        main(["train", "--env", "LampReachTarget-v0", *argv, ""])
+    assert "--logdir: an empty path: give a folder" in capsys.readouterr().err
