@@ -13,6 +13,7 @@ lamp pretrain --agent mwm --steps 30000 --logdir runs/mwm_pre  # any agent: mwm,
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -28,13 +29,13 @@ from lamp_agents.common.arguments import (
     unit_interval,
 )
 from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
-from lamp_agents.common.registry import AGENTS, DEFAULT_AGENT
+from lamp_agents.common.registry import AGENTS, DEFAULT_AGENT, get_agent
 from lamp_agents.common.runs import EVAL_EVERY
 from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS
 from lamp_agents.experiment.backends import BACKENDS
 from lamp_agents.experiment.commands import DEFAULT_PRESET
 from lamp_agents.experiment.stats import BOOTSTRAP_REPS
-from lamp_envs import PRETRAIN_ENV_ID
+from lamp_envs import ENV_IDS, PRETRAIN_ENV_ID, instructions
 from lamp_rewards import DEFAULT_PROMPT_STYLE
 
 
@@ -116,13 +117,26 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
 
 def _check_instruction(args: argparse.Namespace) -> None:
     """``--instruction`` must say something, and cannot be given with ``--tune-instruction``
-    (which it would silently override)."""
+    (which it would silently override); ``--tune-instruction`` counts the task's own
+    instructions."""
     if args.instruction is not None and not args.instruction.strip():
         raise ValueError("--instruction is empty: give the instruction, or leave it out for the "
                          "task's first")  # fmt: skip
     if args.instruction is not None and args.tune_instruction:
         raise ValueError("give --instruction or --tune-instruction, not both (the instruction "
                          "given would be used, untuned)")  # fmt: skip
+    known = len(instructions(args.env)) if args.env in ENV_IDS else None
+    if known is not None and args.tune_instruction > known:
+        raise ValueError(f"--tune-instruction {args.tune_instruction}: {args.env} has "
+                         f"{known} instructions")  # fmt: skip
+
+
+def _names_its_own(args: argparse.Namespace) -> bool:
+    """Whether ``--preset`` and every ``--set`` field are ``args.agent``'s own."""
+    api = get_agent(args.agent).api()
+    fields = {f.name for f in dataclasses.fields(type(api.PRESETS[api.DEFAULT_PRESET]))}
+    names = {item.split("=", 1)[0] for item in args.set or ()}
+    return (args.preset or api.DEFAULT_PRESET) in api.PRESETS and names <= fields
 
 
 def _other_agent_hint(args: argparse.Namespace) -> str:
@@ -138,6 +152,8 @@ def _other_agent_hint(args: argparse.Namespace) -> str:
         return ""  # the default agent takes this config: the error is another one
     except ValueError:
         pass
+    if _names_its_own(args):
+        return ""  # its preset and fields, a value out of range: another agent is no fix
     for other in AGENTS:
         if other == args.agent:
             continue

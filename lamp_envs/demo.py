@@ -110,7 +110,7 @@ def write_table(rows: list[dict], out: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="lamp_demo", help="output folder")
+    parser.add_argument("--out", default="lamp_demo", help="output folder (default lamp_demo)")
     parser.add_argument(
         "--episodes", type=positive_int, default=10, help="expert episodes per env (default 10)"
     )
@@ -121,7 +121,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     unknown = sorted(set(args.envs) - set(lamp_envs.ENV_IDS))
     if unknown:
         parser.error(f"unknown env ids {unknown}; valid: {list(lamp_envs.ENV_IDS)}")
-    os.makedirs(args.out, exist_ok=True)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as error:  # a file there, or no right to write
+        parser.error(f"--out {args.out}: {error.strerror or error}")
     scene_grid(args.envs).save(os.path.join(args.out, "scenes.png"))
     with tqdm(total=args.episodes * len(args.envs), desc="expert episodes") as progress:
         rows = [expert_success_rate(e, args.episodes, progress=progress) for e in args.envs]

@@ -314,6 +314,13 @@ def plot_runs(
     plt = _pyplot()
     runs = {f"{Path(d).resolve().parent.name}/{Path(d).name}": d for d in logdirs}
     curves = {label: read_run_curves(logdir) for label, logdir in runs.items()}
+    empty = [str(runs[label]) for label, (episodes, evals) in curves.items()
+             if not len(episodes.get("step", ())) and not len(evals.get("step", ()))]  # fmt: skip
+    if empty:
+        raise ValueError(f"no evaluations or episodes yet in {', '.join(empty)}: nothing to draw")
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise ValueError(f"--out {out}: the figure is a PNG, give a path ending in .png")
     with_episodes = any("return" in episodes for episodes, _ in curves.values())
     # a panel of training episodes only where a run logs them (MWM does, feature-SAC not)
     panels = 3 if with_episodes else 2
@@ -346,7 +353,6 @@ def plot_runs(
     envs.discard("")
     fig.suptitle(title or f"{', '.join(sorted(envs)) or 'runs'}, {budget:,} env steps", fontsize=11)
     fig.tight_layout()
-    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)

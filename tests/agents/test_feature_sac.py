@@ -249,6 +249,8 @@ def test_cli_refuses_unknown_fields_and_values(tmp_path, capsys):
         (["--instruction", " "], "--instruction is empty"),
         (["--instruction", "reach it", "--tune-instruction", "3"],
          "give --instruction or --tune-instruction, not both"),
+        (["--tune-instruction", "9"],
+         "--tune-instruction 9: LampReachTarget-v0 has 4 instructions"),
     ],
 )  # fmt: skip
 @pytest.mark.parametrize("agent", ["feature-sac", "mwm"])

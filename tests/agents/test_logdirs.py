@@ -130,3 +130,18 @@ def test_a_run_of_another_kind_is_named_and_an_empty_logdir_refused(tmp_path, ca
     with pytest.raises(SystemExit):  # it was the current folder
         main(["train", "--env", "LampReachTarget-v0", *argv, ""])
     assert "--logdir: an empty path: give a folder" in capsys.readouterr().err
+
+
+def test_plotting_runs_with_no_rows_or_to_a_path_that_is_not_a_png(tmp_path, capsys):
+    # both wrote a figure: a blank one, or "curves" reported where matplotlib wrote curves.png
+    run = tmp_path / "run"
+    folder(run, {"curve.csv": "step,success_rate,return,eval_return,seconds\n"})
+    with pytest.raises(SystemExit):
+        main(["plot", str(run), "--out", str(tmp_path / "c.png")])
+    assert f"no evaluations or episodes yet in {run}: nothing to draw" in capsys.readouterr().err
+    (run / "curve.csv").write_text("step,success_rate,return,eval_return,seconds\n10,0.5,1,0,2\n")
+    with pytest.raises(SystemExit):
+        main(["plot", str(run), "--out", str(tmp_path / "c")])
+    assert "give a path ending in .png" in capsys.readouterr().err
+    assert main(["plot", str(run), "--out", str(tmp_path / "c.png")]) == 0
+    assert not (tmp_path / "c").exists() and (tmp_path / "c.png").is_file()

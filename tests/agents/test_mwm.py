@@ -385,6 +385,11 @@ def test_any_config_field_is_set_from_the_cli_and_saved(tmp_path, capsys):
     with pytest.raises(SystemExit):  # a field no agent has gets no hint
         main(["pretrain", "--set", "no_such_field=1", "--logdir", str(tmp_path / "none")])
     assert "--agent" not in capsys.readouterr().err.splitlines()[-1]
+    with pytest.raises(SystemExit):  # its own field, a bad value: it said "add --agent ppo"
+        main(["pretrain", "--preset", "tiny", "--set", "batch_size=3000", "--logdir",
+              str(tmp_path / "value")])  # fmt: skip
+    error = capsys.readouterr().err.splitlines()[-1]
+    assert "exceeds buffer_size" in error and "--agent" not in error
 
 
 def test_cli_errors_are_clear(tmp_path, capsys):

@@ -30,3 +30,15 @@ def test_good_words_become_values(kind, text, value):
 def test_bad_words_say_why(kind, text, message):
     with pytest.raises(argparse.ArgumentTypeError, match=f"^{message}$"):
         kind(text)
+
+
+def test_the_demo_refuses_an_out_that_is_a_file(tmp_path, capsys):
+    from lamp_envs.demo import main
+
+    taken = tmp_path / "taken"
+    taken.write_text("mine")  # it raised FileExistsError with a traceback
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--out", str(taken), "--envs", "LampReachTarget-v0", "--episodes", "1"])
+    assert exit_info.value.code == 2
+    assert f"--out {taken}: File exists" in capsys.readouterr().err
+    assert taken.read_text() == "mine"
