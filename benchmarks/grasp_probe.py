@@ -1,14 +1,15 @@
 """Do feature-SAC's frozen features carry what a grasp needs? Ridge probes, on held-out layouts,
-of the item's position (xyz of its body frame), whether it is grasped, and how high it is
-lifted, from each view's features with the proprio, against the proprio alone.
+of the item's position (xyz of its body frame), whether it is grasped, how high it is
+lifted and, where the task has one, its goal's position, from each view's features with the
+proprio, against the proprio alone.
 
     python benchmarks/grasp_probe.py                          # LampPickUpCup-v0
     python benchmarks/grasp_probe.py --env LampPickAndLift-v0
 
 Episodes are the task's scripted expert with a share of random actions (``--noise``), so the
 frames cover reaching, grasping, lifting and dropping; every third step is kept. The first
-``--fit`` layouts fit each probe, the rest are held out. The simulator's item position and grasp
-state are read for this probe only; no agent sees them.
+``--fit`` layouts fit each probe, the rest are held out. The simulator's item position, grasp
+state and goal are read for this probe only; no agent sees them.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str
     task = env.unwrapped.task
     item = task.item if hasattr(task, "item") else task.block  # the body to grasp
     rng = np.random.default_rng(0)
-    keys = ("front", "wrist", "state", "grip", "tip", "grasped", "lift")
+    keys = ("front", "wrist", "state", "grip", "tip", "grasped", "lift", "goal")
     rows: dict[str, list] = {k: [] for k in keys}
     for layout in range(layouts):
         obs, _ = env.reset(seed=layout)
@@ -51,6 +52,7 @@ def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str
                 rows["tip"].append(task.robot.tip_position())
                 rows["grasped"].append(float(task.grasped(item)))
                 rows["lift"].append(position[2] - rest)
+                rows["goal"].append(np.asarray(getattr(task, "goal", np.zeros(3)), float)[:3])
     env.close()
     return {k: np.asarray(v) for k, v in rows.items()}
 
@@ -160,8 +162,12 @@ def main() -> None:
     print(f"guessing: item xyz {100 * guess:.1f} cm, grasped 0.50 (balanced accuracy), "
           f"item from tip {100 * near_guess.mean():.1f} cm ({near.sum()} frames within "
           f"{100 * NEAR:.0f} cm, {near_fit} fit)")  # fmt: skip
+    with_goal = bool(np.ptp(data["goal"], axis=0).any())  # a goal that moves with the layout
+    if with_goal:
+        goal_guess = np.linalg.norm(data["goal"][held] - data["goal"][:n_fit].mean(0), axis=1)
+        print(f"guessing the goal: {100 * goal_guess.mean():.1f} cm")
     print(f"{'input':44s} {'item xyz':>12s} {'grasped acc.':>13s} {'lift, grasped':>14s} "
-          f"{'item from tip':>14s}")  # fmt: skip
+          f"{'item from tip':>14s}" + (f" {'goal xyz':>11s}" if with_goal else ""))  # fmt: skip
     for name, x in inputs.items():
         grip = ridge(x, data["grip"], n_fit)[1]
         grip_error = np.linalg.norm(grip - data["grip"][held], axis=1).mean()
@@ -173,8 +179,12 @@ def main() -> None:
         lift_error = np.abs(lift - data["lift"][held])[grasped].mean() if grasped.any() else np.nan
         from_tip = ridge(x[near], offset[near], near_fit)[1]
         tip_error = np.linalg.norm(from_tip - offset[near][near_fit:], axis=1).mean()
+        goal = ""
+        if with_goal:
+            said = ridge(x, data["goal"], n_fit)[1]
+            goal = f" {100 * np.linalg.norm(said - data['goal'][held], axis=1).mean():8.1f} cm"
         print(f"{name:44s} {100 * grip_error:9.1f} cm {accuracy:13.2f} {100 * lift_error:11.1f} cm"
-              f" {100 * tip_error:11.1f} cm")  # fmt: skip
+              f" {100 * tip_error:11.1f} cm{goal}")  # fmt: skip
     print("grasped: balanced accuracy (the mean of the accuracy on grasped and on other frames)")
     print(f"item from tip: the item's xy from the tip, on frames with the two within {NEAR} m")
 
