@@ -190,7 +190,9 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int, finetune: bool =
         "--seed", type=run_seed, default=0,
         help="the run's seed, 0-999 (networks, exploration, training layouts; default 0)",
     )  # fmt: skip
-    parser.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, cuda:1, ...")
+    parser.add_argument(
+        "--device", default="cpu", type=device_name, help="cpu (default), cuda, cuda:1, ..."
+    )
     parser.add_argument(
         "--reward-model",
         default="builtin",
@@ -246,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     exp.add_argument(
         "--agent", default=DEFAULT_AGENT, choices=list(AGENTS),
-        help="the agent every arm uses",
+        help=f"the agent every arm uses (default: {DEFAULT_AGENT})",
     )  # fmt: skip
     exp.add_argument(
         "--set", nargs="+", action="extend", default=[], metavar="FIELD=VALUE",
@@ -263,11 +265,11 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     exp.add_argument(
         "--prompt-styles", nargs="+", type=prompt_style, default=[DEFAULT_PROMPT_STYLE],
-        help="Figure 6: e.g. 1 2 6",
+        help=f"Figure 6: e.g. 1 2 6 (default: {DEFAULT_PROMPT_STYLE})",
     )  # fmt: skip
     exp.add_argument(
         "--reward-models", nargs="+", default=["builtin"],
-        help="Figure 7: e.g. builtin r3m clip-zest video",
+        help="Figure 7: e.g. builtin r3m clip-zest video (default: builtin)",
     )  # fmt: skip
     exp.add_argument(
         "--alphas", nargs="+", type=unit_interval, default=[], metavar="ALPHA",
@@ -284,7 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--logdir", type=folder, help="(default: lamp_runs/PRESET)")
     exp.add_argument(
         "--workers", type=non_negative_int, default=2,
-        help="worker processes (0: in-process); with --backend ray, a local Ray's CPUs",
+        help="worker processes (default 2; 0: in-process); with --backend ray, a local Ray's "
+        "CPUs",
     )  # fmt: skip
     exp.add_argument(
         "--backend", choices=BACKENDS, default="local",
@@ -295,7 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     exp.add_argument(
         "--device", default="cpu",
-        help="every run's torch device: cpu, cuda, cuda:1 (ray: cuda, one GPU per unit)",
+        help="every run's torch device: cpu (default), cuda, cuda:1 (ray: cuda, one GPU per "
+        "unit)",
     )  # fmt: skip
     exp.add_argument("--pretrain-steps", type=positive_int, help="override the preset's")
     exp.add_argument("--finetune-steps", type=positive_int, help="override the preset's")
@@ -336,13 +340,15 @@ def build_parser() -> argparse.ArgumentParser:
         "and diagnosis.png.",
     )
     diag.add_argument("logdir", help="the run's folder")
-    diag.add_argument("--episodes", type=positive_int, default=5, help="expert episodes")
+    diag.add_argument(
+        "--episodes", type=positive_int, default=5, help="expert episodes (default 5)"
+    )
     diag.add_argument(
         "--max-episode-steps", type=positive_int,
         help="env steps per expert episode (default: the run's own)",
     )  # fmt: skip
     diag.add_argument("--out", help="the folder for the files (default: LOGDIR/diagnosis)")
-    diag.add_argument("--device", default="cpu", type=device_name, help="cpu, cuda, ...")
+    diag.add_argument("--device", default="cpu", type=device_name, help="cpu (default), cuda, ...")
     diag.set_defaults(handler=lambda args: _diagnose(args, diag))
 
     train = sub.add_parser(
@@ -370,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     pre.add_argument(
         "--prompt-style", type=prompt_style, default=DEFAULT_PROMPT_STYLE,
-        help="the paper's style 1-6",
+        help=f"the paper's style 1-6 (default {DEFAULT_PROMPT_STYLE})",
     )  # fmt: skip
     _run_arguments(pre, steps=30_000)
 
