@@ -199,6 +199,8 @@ def load_net(checkpoint: str | Path | None = None) -> tuple[BuiltinNet, dict[str
     path = Path(checkpoint).expanduser() if checkpoint is not None else default_checkpoint()
     if path.is_dir():
         path = path / "model.pt"
+    if not path.is_file() and checkpoint is not None:
+        raise FileNotFoundError(f"no built-in reward checkpoint at {path} (the path given)")
     if not path.is_file():
         raise FileNotFoundError(
             f"built-in reward weights not found: {path}; rebuild them with "

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 import lamp_envs  # noqa: F401  (registers the env ids)
+import lamp_rewards.models.builtin as builtin
 from lamp_rewards import bf16_pays, load_reward_model
 from lamp_rewards.builtin.data import eval_seed, generate, load_shards, rollout
 from lamp_rewards.builtin.train import TrainConfig, train
@@ -122,9 +123,13 @@ def test_no_episodes_to_generate_is_refused(tmp_path) -> None:
         generate(tmp_path, 0, 0, 0, pretrain_episodes=0, progress=False)
 
 
-def test_missing_or_malformed_weights_are_clear_errors(tmp_path) -> None:
-    with pytest.raises(FileNotFoundError, match="python -m lamp_rewards.builtin"):
+def test_missing_or_malformed_weights_are_clear_errors(tmp_path, monkeypatch) -> None:
+    # a wrong path given was answered with the hint to rebuild the shipped weights
+    with pytest.raises(FileNotFoundError, match="no built-in reward checkpoint at .*the path"):
         load(tmp_path / "absent.pt")
+    monkeypatch.setattr(builtin, "default_checkpoint", lambda: tmp_path / "shipped.pt")
+    with pytest.raises(FileNotFoundError, match="python -m lamp_rewards.builtin"):
+        builtin.load_net()
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable built-in reward checkpoint"):
