@@ -59,6 +59,7 @@ nav:
       - The grasp grid: results/grasp_experiment.md
       - The grasp grid's ablations: results/grasp_ablations.md
       - Finetuning protocols: results/finetune_protocols.md
+      - The pretraining curve: results/pretraining_curve.md
       - feature-SAC on eight tasks: results/feature_sac_table.md
       - Grasping levers: results/grasping.md
       - Fewer updates per step: results/quick_train_freq.md
