@@ -13,7 +13,6 @@ lamp pretrain --agent mwm --steps 30000 --logdir runs/mwm_pre  # any agent: mwm,
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -132,11 +131,16 @@ def _check_instruction(args: argparse.Namespace) -> None:
 
 
 def _names_its_own(args: argparse.Namespace) -> bool:
-    """Whether ``--preset`` and every ``--set`` field are ``args.agent``'s own."""
-    api = get_agent(args.agent).api()
-    fields = {f.name for f in dataclasses.fields(type(api.PRESETS[api.DEFAULT_PRESET]))}
-    names = {item.split("=", 1)[0] for item in args.set or ()}
-    return (args.preset or api.DEFAULT_PRESET) in api.PRESETS and names <= fields
+    """Whether ``--preset`` is ``args.agent``'s and its config parses every ``--set``."""
+    agent = get_agent(args.agent)
+    api = agent.api()
+    if (args.preset or api.DEFAULT_PRESET) not in api.PRESETS:
+        return False
+    try:
+        agent.overrides(args.set or ())
+    except ValueError:
+        return False
+    return True
 
 
 def _other_agent_hint(args: argparse.Namespace) -> str:

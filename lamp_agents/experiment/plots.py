@@ -311,16 +311,16 @@ def plot_runs(
     average over ``window`` episodes, the raw points faint behind it; MWM runs log them), and
     its greedy evaluations' success rate and return. ``title`` defaults to the runs' env ids
     (from their ``config.json``) and step budget. Returns the PNG's path."""
-    plt = _pyplot()
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise ValueError(f"--out {out}: the figure is a PNG, give a path ending in .png")
     runs = {f"{Path(d).resolve().parent.name}/{Path(d).name}": d for d in logdirs}
     curves = {label: read_run_curves(logdir) for label, logdir in runs.items()}
     empty = [str(runs[label]) for label, (episodes, evals) in curves.items()
              if not len(episodes.get("step", ())) and not len(evals.get("step", ()))]  # fmt: skip
     if empty:
         raise ValueError(f"no evaluations or episodes yet in {', '.join(empty)}: nothing to draw")
-    out = Path(out)
-    if out.suffix.lower() != ".png":
-        raise ValueError(f"--out {out}: the figure is a PNG, give a path ending in .png")
+    plt = _pyplot()
     with_episodes = any("return" in episodes for episodes, _ in curves.values())
     # a panel of training episodes only where a run logs them (MWM does, feature-SAC not)
     panels = 3 if with_episodes else 2

@@ -141,8 +141,8 @@ def make_pretrain_venv(
 
     The LAMP term is the language model's reward for a prompt sampled per episode
     (:class:`~lamp_agents.sb3.language.LanguageRewardVecWrapper`, which also adds the prompt's
-    ``lang_embedding``); the novelty term is :func:`encode_frames`'. ``novelty=False`` leaves
-    it out (evaluation).
+    ``lang_embedding``); :func:`encode_frames` adds the novelty term. ``novelty=False``
+    leaves it out (evaluation).
     """
     alpha = config.alpha
     venv: VecEnv = make_vec_env(

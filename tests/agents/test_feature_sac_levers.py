@@ -7,14 +7,17 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.vec_env import is_vecenv_wrapped
 from torch import nn
 
 import lamp_envs  # noqa: F401
 from lamp_agents.feature_sac import train
 from lamp_agents.feature_sac.config import get_config
+from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
 from lamp_agents.feature_sac.replay import FeatureReplayBuffer
 from lamp_agents.sb3.action_repeat import ActionRepeat
 from lamp_agents.sb3.finetune import linear_probe_critic
+from lamp_agents.sb3.rnd import RNDRewardWrapper
 
 SPACE = spaces.Dict({"features": spaces.Box(-np.inf, np.inf, (1,), np.float32)})
 ACTIONS = spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -347,22 +350,13 @@ def test_a_device_this_build_lacks_is_refused_by_the_python_api_before_any_file(
         MWMAgent(tiny, *lamp_spaces(tiny, 8), device="mps")
 
 
-def chain(venv):
-    """The wrapper classes of ``venv``'s chain, outermost first."""
-    kinds = []
-    while venv is not None:
-        kinds.append(type(venv).__name__)
-        venv = getattr(venv, "venv", None)
-    return kinds
-
-
 def test_the_novelty_bonus_adds_the_scaled_novelty_to_the_task_reward_of_training_envs():
     config = get_config("tiny", novelty_bonus=0.5, novelty_members=2)
     models = train.Models(config)
     explored = train.make_task_venv("LampReachTarget-v0", config, models, seed=3, novelty=True)
     plain = train.make_task_venv("LampReachTarget-v0", config, models, seed=3)
-    assert chain(explored)[0] == "FeatureDisagreementVecEnv"
-    assert "FeatureDisagreementVecEnv" not in chain(plain)  # evaluation: the task's reward
+    assert isinstance(explored, FeatureDisagreementVecEnv)
+    assert not is_vecenv_wrapped(plain, FeatureDisagreementVecEnv)  # evaluation: task reward
     explored.reset(), plain.reset()
     rng = np.random.default_rng(0)
     for _ in range(4):
@@ -381,9 +375,10 @@ def test_the_novelty_bonus_wraps_the_novelty_its_config_names_and_none_at_zero(t
     agent = train.train_from_scratch(
         "LampReachTarget-v0", tmp_path / "rnd", 20, rnd, eval_every=10_000, progress=False
     ).agent
-    assert "RNDRewardWrapper" in chain(agent.get_env())
+    assert is_vecenv_wrapped(agent.get_env(), RNDRewardWrapper)
     plain = get_config("tiny")
     venv = train.make_task_venv("LampReachTarget-v0", plain, train.Models(plain), 0, novelty=True)
-    assert not {"RNDRewardWrapper", "FeatureDisagreementVecEnv"} & set(chain(venv))
+    assert not any(is_vecenv_wrapped(venv, kind)
+                   for kind in (RNDRewardWrapper, FeatureDisagreementVecEnv))  # fmt: skip
     with pytest.raises(ValueError, match="novelty_bonus"):
         get_config("tiny", novelty_bonus=-0.1)
