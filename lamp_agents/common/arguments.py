@@ -4,6 +4,7 @@ cannot (an ``ArgumentTypeError``, which argparse prints with the option's name).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from lamp_envs.arguments import checked, non_negative_int, positive_int
 from lamp_envs.seeds import check_run_seed
@@ -33,9 +34,13 @@ def unit_interval(text: str) -> float:
 
 
 def folder(text: str) -> str:
-    """argparse type: a folder's path, not empty (which would mean the current folder)."""
+    """argparse type: a folder's path, not empty (which would mean the current folder) and with
+    no file where one of its folders would be (mkdir's bare ``[Errno 20]`` otherwise)."""
     if not text.strip():
         raise argparse.ArgumentTypeError("an empty path: give a folder")
+    for parent in Path(text).parents:
+        if parent.is_file():
+            raise argparse.ArgumentTypeError(f"{parent} is a file, so {text} cannot be a folder")
     return text
 
 

@@ -62,11 +62,10 @@ def logdir_kind(logdir: str | Path) -> str | None:
     return None
 
 
-def check_not_foreign(logdir: str | Path) -> None:
-    """A ValueError where ``logdir`` is a folder holding files but nothing of lamp's (no run, no
-    experiment): refused before anything, a lock file included, is written there."""
-    logdir = Path(logdir)
-    if not logdir.is_dir() or logdir_kind(logdir) is not None:
+def _check_not_foreign(logdir: Path, kind: str | None) -> None:
+    """A ValueError where ``logdir`` is a folder holding files but nothing of lamp's (``kind``
+    None): refused before anything, a lock file included, is written there."""
+    if not logdir.is_dir() or kind is not None:
         return
     others = sorted(path.name for path in logdir.iterdir() if path.name != LOCK_FILE)
     if others:
@@ -77,19 +76,33 @@ def check_not_foreign(logdir: str | Path) -> None:
 
 
 def check_run_logdir(logdir: str | Path, agent: str | None = None) -> None:
-    """A ValueError if ``logdir`` is an experiment's, or (given ``agent``) another agent's run's:
-    a run there would overwrite or mix with its files."""
+    """A ValueError if ``logdir`` is an experiment's, another agent's run's (given ``agent``) or
+    a folder of files that are not lamp's: a run there would overwrite or mix with its files."""
     kind = logdir_kind(logdir)
     if kind == "experiment":
         raise ValueError(
             f"{logdir} is a lamp experiment's logdir (its runs have their own folders in it): "
             "give this run another --logdir"
         )
-    check_not_foreign(logdir)
+    _check_not_foreign(Path(logdir), kind)
     if agent is not None and kind not in (None, agent):
         raise ValueError(
             f"{logdir} holds a {kind} agent's run: give this {agent} run another --logdir"
         )
+
+
+def check_experiment_logdir(logdir: str | Path) -> None:
+    """A ValueError if ``logdir`` is a file, an agent's run or a folder of files that are not
+    lamp's: an experiment there would mix its runs with them."""
+    logdir = Path(logdir)
+    if logdir.exists() and not logdir.is_dir():
+        raise ValueError(f"logdir {logdir} is a file, not a folder")
+    kind = logdir_kind(logdir)
+    if kind not in (None, "experiment"):
+        raise ValueError(
+            f"{logdir} holds a {kind} agent's run, not an experiment: pass another --logdir"
+        )
+    _check_not_foreign(logdir, kind)
 
 
 @contextmanager
@@ -117,7 +130,7 @@ __all__ = [
     "RESULTS_FILE",
     "RUNS_DONE_FILE",
     "LogdirInUse",
-    "check_not_foreign",
+    "check_experiment_logdir",
     "check_run_logdir",
     "hold_logdir",
     "is_experiment_logdir",

@@ -139,6 +139,21 @@ def check_positive(config: Any, names: Sequence[str]) -> None:
         check_count(name, getattr(config, name))
 
 
+def finetuning_config(
+    pretrained: Any, overrides: Mapping[str, Any], network_fields: Sequence[str]
+) -> Any:
+    """The pretraining's config with ``overrides`` replaced, for a finetuning: a ValueError where
+    an override changes one of ``network_fields`` (those that shape the pretrained networks, or
+    what their inputs mean), since a finetuning loads those networks as they are."""
+    for name in network_fields:
+        if name in overrides and overrides[name] != getattr(pretrained, name):
+            raise ValueError(
+                f"{name} is the pretraining's ({getattr(pretrained, name)!r}), not "
+                f"{overrides[name]!r}: a finetuning loads the pretrained networks as they are"
+            )
+    return dataclasses.replace(pretrained, **overrides)
+
+
 class SideBySideEvaluation:
     """For agent configs with ``eval_episodes`` and ``eval_envs`` (the episodes that run side by
     side): how many evaluation envs to build."""
@@ -159,5 +174,6 @@ __all__ = [
     "check_count",
     "check_finite",
     "check_positive",
+    "finetuning_config",
     "parse_assignments",
 ]

@@ -19,7 +19,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from lamp_agents.common.devices import check_device, is_cuda
-from lamp_agents.common.locks import check_not_foreign, logdir_kind
+from lamp_agents.common.locks import check_experiment_logdir
 from lamp_agents.experiment.backends import BACKENDS, Backend, LocalBackend, run_units
 from lamp_agents.experiment.grid import (
     DEFAULT_REWARD_MODEL,
@@ -113,14 +113,7 @@ def run_experiment(
     # A bad agent, config field or arm fails here, before anything is written.
     spec.runner().check_arms(sorted({run.arm for run in grid}))
     logdir = default_logdir(config.name) if logdir is None else Path(logdir)
-    if logdir.exists() and not logdir.is_dir():
-        raise ValueError(f"logdir {logdir} is a file, not a folder")
-    kind = logdir_kind(logdir)
-    if kind not in (None, "experiment"):
-        raise ValueError(
-            f"{logdir} holds a {kind} agent's run, not an experiment: pass another --logdir"
-        )
-    check_not_foreign(logdir)
+    check_experiment_logdir(logdir)
     logdir.mkdir(parents=True, exist_ok=True)
     settings = {  # what runs sharing a logdir agree on (its grid may grow)
         **{k: v for k, v in asdict(config).items() if k not in ("tasks", "seeds", "arms")},

@@ -42,6 +42,7 @@ from lamp_agents.common.runs import (
     run_once,
     run_record,
 )
+from lamp_agents.common.settings import finetuning_config
 from lamp_agents.feature_sac.config import PRESETS, FeatureSACConfig, get_config
 from lamp_agents.feature_sac.demonstrations import add_demonstrations
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
@@ -343,15 +344,6 @@ NETWORK_FIELDS = ("encoder", "encoder_checkpoint", "net_arch", "lang_dim", "crit
                   "critic_dropout")  # fmt: skip
 
 
-def _keeps_the_networks(pretrained: FeatureSACConfig, overrides: dict[str, Any]) -> None:
-    for name in NETWORK_FIELDS:
-        if name in overrides and overrides[name] != getattr(pretrained, name):
-            raise ValueError(
-                f"{name} is the pretraining's ({getattr(pretrained, name)!r}), not "
-                f"{overrides[name]!r}: a finetuning loads the pretrained networks as they are"
-            )
-
-
 def finetune(
     env_id: str,
     logdir: str | Path,
@@ -382,8 +374,7 @@ def finetune(
     pretrained = Path(pretrained)
     saved = read_run(pretrained)
     model_file = read_model(pretrained / MODEL_FILE)  # refused here, before the logdir is made
-    _keeps_the_networks(saved["config"], overrides)
-    config = replace(saved["config"], **overrides)
+    config = finetuning_config(saved["config"], overrides, NETWORK_FIELDS)
     _no_demonstrations(config, "finetuning")
     models = Models(config, **reward_settings(saved), device=device)
 

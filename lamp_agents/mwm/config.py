@@ -187,6 +187,18 @@ class MWMConfig(SideBySideEvaluation):
         return self.rssm_deter + self.stoch_dim
 
 
+# The fields that shape the pretrained networks (or what their inputs mean): a finetuning loads
+# those networks (all but exploration's), so it keeps them as the pretraining set them.
+NETWORK_FIELDS = ("image_size", "camera_keys", "state_key", "lang_key", "encoder",
+                  "encoder_checkpoint", "mae_patch_size", "mae_embed_dim", "mae_depth",
+                  "mae_heads", "mae_decoder_embed_dim", "mae_decoder_depth", "mae_decoder_heads",
+                  "mae_early_conv", "mae_reward_prediction", "mae_state_prediction",
+                  "wm_vit_embed_dim", "wm_vit_depth", "wm_vit_heads", "wm_vit_decoder_depth",
+                  "wm_token_readout", "rssm_hidden", "rssm_deter", "rssm_stoch", "rssm_discrete",
+                  "head_layers", "actor_layers", "critic_layers",
+                  "lang_to_actor_critic")  # fmt: skip
+
+
 _SMALL_OPT = OptimizerConfig(lr=3e-4, warmup=200)
 
 PRESETS: dict[str, MWMConfig] = {

@@ -32,9 +32,10 @@ from lamp_agents.common.runs import (
     run_once,
     run_record,
 )
+from lamp_agents.common.settings import finetuning_config
 from lamp_agents.mwm.agent import MWMAgent
 from lamp_agents.mwm.checkpoint import checkpoint_config, load_into, read_checkpoint
-from lamp_agents.mwm.config import DEFAULT_PRESET, PRESETS, MWMConfig, get_config
+from lamp_agents.mwm.config import DEFAULT_PRESET, NETWORK_FIELDS, PRESETS, MWMConfig, get_config
 from lamp_agents.mwm.envs import make_env, make_eval_envs
 from lamp_agents.mwm.replay import Replay, VLMRelabeler
 from lamp_agents.mwm.train import CHECKPOINT, evaluate, train, update
@@ -209,7 +210,7 @@ def finetune(
     check_task(env_id)
     saved = check_pretrained(pretrained, AGENT)
     state = read_checkpoint(Path(pretrained) / CHECKPOINT)
-    config = replace(checkpoint_config(state), **overrides)
+    config = finetuning_config(checkpoint_config(state), overrides, NETWORK_FIELDS)
     check_device(device)
     settings = reward_settings(saved)
     model = recorded_reward_model(saved, device)

@@ -33,6 +33,7 @@ from lamp_agents.common.settings import (
     check_finetune_critic,
     check_finite,
     check_positive,
+    finetuning_config,
     preset_config,
 )
 from lamp_agents.sb3.finetune import load_for_finetuning, make_instructed_venv
@@ -44,6 +45,10 @@ from lamp_rewards import DEFAULT_PROMPT_STYLE, RewardModel, load_reward_model
 
 AGENT = "ppo"
 DEFAULT_PRESET = "default"
+
+
+# The field that shapes the pretrained networks (the CNN's input): a finetuning keeps it.
+NETWORK_FIELDS = ("image_size",)
 
 
 @dataclass(frozen=True)
@@ -232,7 +237,7 @@ def finetune(
     if tune_instruction:
         raise ValueError("tune_instruction is not built for the PPO agent: give --instruction")
     saved = read_run(pretrained)
-    config = replace(saved["config"], **overrides)
+    config = finetuning_config(saved["config"], overrides, NETWORK_FIELDS)
     instruction = instruction or lamp_envs.instructions(env_id)[0]
     settings = reward_settings(saved)
     record = _record("finetune", config, env_id=env_id, steps=steps, eval_every=eval_every,

@@ -130,6 +130,9 @@ def test_a_run_of_another_kind_is_named_and_an_empty_logdir_refused(tmp_path, ca
     with pytest.raises(SystemExit):  # it was the current folder
         main(["train", "--env", "LampReachTarget-v0", *argv, ""])
     assert "--logdir: an empty path: give a folder" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # it was mkdir's "[Errno 20] Not a directory"
+        main(["train", "--env", "LampReachTarget-v0", *argv, str(run / "config.json" / "sub")])
+    assert f"{run / 'config.json'} is a file, so" in capsys.readouterr().err
 
 
 def test_plotting_runs_with_no_rows_or_to_a_path_that_is_not_a_png(tmp_path, capsys):

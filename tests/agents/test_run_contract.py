@@ -22,6 +22,8 @@ from tests.deadlines import deadline
 TASK = "LampReachTarget-v0"
 TINY = ["--preset", "tiny", "--max-episode-steps", "10", "--eval-every", "20", "--no-progress"]
 CHECKPOINTS = {"feature-sac": "model.zip", "mwm": "checkpoint.pt", "ppo": "model.zip"}
+# A field of each agent's that shapes its networks, set to a value its tiny preset does not have.
+NETWORK_CHANGE = {"feature-sac": "net_arch=48,48", "mwm": "rssm_deter=40", "ppo": "image_size=40"}
 RECORD_KEYS = {"schema", "agent", "kind", "env_id", "preset", "config", "steps", "eval_every",
                "seed", "device", "version", "reward_model", "reward_checkpoint"}  # fmt: skip
 
@@ -151,6 +153,11 @@ def test_finetune_takes_the_pretrainings_logdir(agent, tmp_path, capsys) -> None
     assert "--checkpoint takes a pretraining's logdir" in err and f"give {pre}" in err
     err = refused([*finetune, "--checkpoint", str(pre), "--steps", "20", *TINY], capsys)
     assert "finetuning takes the pretraining's config: use --set, not --preset" in err
+    err = refused([*finetune, "--checkpoint", str(pre), *TINY[2:], "--set", NETWORK_CHANGE[agent]],
+                  capsys)  # fmt: skip
+    field = NETWORK_CHANGE[agent].split("=")[0]
+    assert f"{field} is the pretraining's" in err and "loads the pretrained networks" in err
+    assert not fin.exists()
     assert main([*finetune, "--checkpoint", str(pre), "--steps", "20", *TINY[2:]]) == 0
     record = json.loads((fin / CONFIG_FILE).read_text())
     assert (record["kind"], record["pretrained"]) == ("finetune", str(pre))
