@@ -1,7 +1,7 @@
-"""Do feature-SAC's frozen features carry what a grasp needs? Ridge probes, on held-out layouts,
-of the item's position (xyz of its body frame), whether it is grasped, how high it is
-lifted and, where the task has one, its goal's position, from each view's features with the
-proprio, against the proprio alone.
+"""Do feature-SAC's frozen features carry what a grasp needs? Ridge probes (and with ``--mlp`` an
+MLP read-out), on held-out layouts, of the item's position (xyz of its body frame), whether it
+is grasped, how high it is lifted and, where the task has one, its goal's position, from each
+view's features with the proprio, against the proprio alone.
 
     python benchmarks/grasp_probe.py                          # LampPickUpCup-v0
     python benchmarks/grasp_probe.py --env LampPickAndLift-v0
@@ -72,6 +72,43 @@ def ridge(x: np.ndarray, y: np.ndarray, n_fit: int) -> tuple[np.ndarray, np.ndar
     return best
 
 
+def mlp(
+    x: np.ndarray, y: np.ndarray, n_fit: int, epochs: int = 400
+) -> tuple[np.ndarray, np.ndarray]:
+    """(fit, held-out) predictions of a two-layer MLP read-out (256 x 256, ReLU: the critic's
+    shape), trained with Adam on the first 80% of the fit rows and stopped where the last 20%
+    (later layouts, as the rows come layout by layout) score best; the held-out rows are not
+    looked at. It asks whether the features carry a quantity a linear probe cannot read."""
+    y2 = y.reshape(len(y), -1).astype(np.float32)
+    x_mean, x_std = x[:n_fit].mean(0), x[:n_fit].std(0) + 1e-6
+    y_mean, y_std = y2[:n_fit].mean(0), y2[:n_fit].std(0) + 1e-6
+    xs = torch.tensor((x - x_mean) / x_std, dtype=torch.float32)
+    ys = torch.tensor((y2 - y_mean) / y_std)
+    n_train = int(0.8 * n_fit)
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 256), torch.nn.ReLU(),
+                              torch.nn.Linear(256, 256), torch.nn.ReLU(),
+                              torch.nn.Linear(256, y2.shape[1]))  # fmt: skip
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4)
+    best, best_error = None, np.inf
+    for _ in range(epochs):
+        for batch in torch.randperm(n_train).split(256):
+            loss = torch.nn.functional.mse_loss(net(xs[batch]), ys[batch])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        with torch.no_grad():
+            error = float(torch.nn.functional.mse_loss(net(xs[n_train:n_fit]), ys[n_train:n_fit]))
+        if error < best_error:
+            best, best_error = [p.detach().clone() for p in net.parameters()], error
+    with torch.no_grad():
+        for param, kept in zip(net.parameters(), best, strict=True):
+            param.copy_(kept)
+        said = net(xs).numpy() * y_std + y_mean
+    said = said.reshape(y.shape)
+    return said[:n_fit], said[n_fit:]
+
+
 def spatial_softmax(maps: torch.Tensor) -> np.ndarray:
     """``[N, C, H, W]`` -> ``[N, 2C]``: each channel's softmax-weighted mean (x, y) in [-1, 1]."""
     n, c, h, w = maps.shape
@@ -95,6 +132,8 @@ def main() -> None:
     parser.add_argument("--layouts", type=int, default=40)
     parser.add_argument("--fit", type=int, default=30)
     parser.add_argument("--noise", type=float, default=0.3)
+    parser.add_argument("--mlp", action="store_true",
+                        help="also an MLP read-out of the views' features (rows marked MLP)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     data = collect(args.env, args.layouts, args.noise)
@@ -152,6 +191,11 @@ def main() -> None:
             [untrained_tower(data["front"]), untrained_tower(data["wrist"]), data["state"]], 1
         ),
     }
+    probes = dict.fromkeys(inputs, ridge)
+    if args.mlp:
+        for name in ("front view + proprio", "both views + proprio (the agent's input)"):
+            inputs[f"{name.split(' (')[0]}, MLP"] = inputs[name]
+            probes[f"{name.split(' (')[0]}, MLP"] = mlp
     # Where the item sits from the tip across the table, on the frames with the two within
     # NEAR: the correction a grasp needs, fitted and scored on those frames only.
     offset = (data["grip"] - data["tip"])[:, :2]
@@ -169,22 +213,26 @@ def main() -> None:
     print(f"{'input':44s} {'item xyz':>12s} {'grasped acc.':>13s} {'lift, grasped':>14s} "
           f"{'item from tip':>14s}" + (f" {'goal xyz':>11s}" if with_goal else ""))  # fmt: skip
     for name, x in inputs.items():
-        grip = ridge(x, data["grip"], n_fit)[1]
+        probe = probes[name]
+        grip = probe(x, data["grip"], n_fit)[1]
         grip_error = np.linalg.norm(grip - data["grip"][held], axis=1).mean()
-        fit, score = ridge(x, data["grasped"], n_fit)
+        fit, score = probe(x, data["grasped"], n_fit)
         fit_truth = data["grasped"][:n_fit] > 0.5  # threshold halfway between the fit's classes
         threshold = 0.5 * (fit[fit_truth].mean() + fit[~fit_truth].mean())
         accuracy = balanced_accuracy(score > threshold, grasped)
-        lift = ridge(x, data["lift"], n_fit)[1]
+        lift = probe(x, data["lift"], n_fit)[1]
         lift_error = np.abs(lift - data["lift"][held])[grasped].mean() if grasped.any() else np.nan
-        from_tip = ridge(x[near], offset[near], near_fit)[1]
+        from_tip = probe(x[near], offset[near], near_fit)[1]
         tip_error = np.linalg.norm(from_tip - offset[near][near_fit:], axis=1).mean()
         goal = ""
         if with_goal:
-            said = ridge(x, data["goal"], n_fit)[1]
+            said = probe(x, data["goal"], n_fit)[1]
             goal = f" {100 * np.linalg.norm(said - data['goal'][held], axis=1).mean():8.1f} cm"
         print(f"{name:44s} {100 * grip_error:9.1f} cm {accuracy:13.2f} {100 * lift_error:11.1f} cm"
               f" {100 * tip_error:11.1f} cm{goal}")  # fmt: skip
+    if args.mlp:
+        print("MLP: a 256 x 256 read-out, stopped on the last fifth of the fit layouts; other "
+              "rows: ridge")
     print("grasped: balanced accuracy (the mean of the accuracy on grasped and on other frames)")
     print(f"item from tip: the item's xy from the tip, on frames with the two within {NEAR} m")
 

@@ -62,6 +62,10 @@ class FeatureSACConfig(SideBySideEvaluation):
     success_fraction: float = 0.0  # share of each batch from the agent's successful episodes
     critic_layer_norm: bool = False  # LayerNorm after each critic hidden layer (RLPD, DroQ)
     critic_dropout: float = 0.0  # dropout before it (DroQ); needs critic_layer_norm
+    # CrossQ (Bhatt et al. 2024): BatchNorm after each critic hidden layer, no target network
+    # (the next state's values come from the critic itself, in one forward pass with the
+    # batch's), and Adam's beta1 0.5 for actor and critics.
+    crossq: bool = False
     action_repeat: int = 1  # env steps per agent step; budgets count env steps
     n_envs: int = 1
     max_episode_steps: int = 150  # the envs' own episode length
@@ -110,6 +114,13 @@ class FeatureSACConfig(SideBySideEvaluation):
             raise ValueError(f"critic_dropout must be in [0, 1), got {self.critic_dropout}")
         if self.critic_dropout > 0 and not self.critic_layer_norm:
             raise ValueError("critic_dropout needs critic_layer_norm=True (DroQ's critic)")
+        if self.crossq and self.critic_layer_norm:
+            raise ValueError("crossq's critics are batch-normed: drop critic_layer_norm")
+        if self.crossq and self.finetune_critic == "probe":
+            raise ValueError(
+                "finetune_critic=probe freezes the critic bodies, whose batch-norm statistics "
+                "crossq keeps updating: use finetune_critic=bodies or fresh"
+            )
         if self.max_episode_steps % self.action_repeat:
             raise ValueError(
                 f"action_repeat {self.action_repeat} must divide max_episode_steps "
@@ -167,9 +178,10 @@ class FeatureSACConfig(SideBySideEvaluation):
             "net_arch": list(self.net_arch),
             "features_extractor_class": FeatureLanguageExtractor,
             "features_extractor_kwargs": {"lang_dim": self.lang_dim},
-            "optimizer_kwargs": {"fused": True},
+            "optimizer_kwargs": {"fused": True, **({"betas": (0.5, 0.999)} if self.crossq else {})},
             "critic_layer_norm": self.critic_layer_norm,
             "critic_dropout": self.critic_dropout,
+            "crossq": self.crossq,
         }
 
 

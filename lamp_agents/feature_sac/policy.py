@@ -1,6 +1,7 @@
 """Feature-SAC's networks: the input layer of its actor and critics (frozen features, proprio
 and a learned low-dimensional projection of the instruction embedding, concatenated), and the
-SAC policy whose critics may carry dropout and LayerNorm after each hidden layer.
+SAC policy whose critics may carry dropout and LayerNorm, or BatchNorm (CrossQ), after each
+hidden layer.
 
 The projection is why this exists: a 384- or 768-d sentence embedding fed as-is would be most
 of every first layer's inputs (and its cost) while carrying one choice among a few dozen
@@ -44,19 +45,32 @@ class FeatureLanguageExtractor(BaseFeaturesExtractor):
         return torch.cat(parts, dim=1)
 
 
+# CrossQ's batch-norm momentum (0.99 in its running average's convention; torch counts the new
+# batch's share).
+BATCH_NORM_MOMENTUM = 0.01
+
+
+def _batch_norm(width: int) -> nn.Module:
+    return nn.BatchNorm1d(width, momentum=BATCH_NORM_MOMENTUM)
+
+
 class RegularizedCritic(ContinuousCritic):
     """SB3's twin Q-networks with ``Linear -> Dropout(p) -> LayerNorm -> ReLU`` hidden layers
     (DroQ's critic; ``dropout=0`` leaves LayerNorm alone, RLPD's), which keep the critic stable
-    at many updates per env step. The output layer is a plain ``Linear``, as SB3's, so the
-    linear probe and fresh heads of finetuning apply unchanged."""
+    at many updates per env step; or, with ``batch_norm``, ``Linear -> BatchNorm -> ReLU``
+    (CrossQ's, trained without a target network: :mod:`lamp_agents.feature_sac.update`). The
+    output layer is a plain ``Linear``, as SB3's, so the linear probe and fresh heads of
+    finetuning apply unchanged."""
 
-    def __init__(self, *args: Any, dropout: float = 0.0, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, dropout: float = 0.0, batch_norm: bool = False, **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         inputs = self.q_networks[0][0].in_features
         widths = [m.out_features for m in self.q_networks[0] if isinstance(m, nn.Linear)][:-1]
-        extra: list[type[nn.Module]] = [nn.LayerNorm]
+        extra: list[Any] = [_batch_norm if batch_norm else nn.LayerNorm]
         if dropout > 0:
-            extra.insert(0, lambda _: nn.Dropout(dropout))  # type: ignore[arg-type,misc]
+            extra.insert(0, lambda _: nn.Dropout(dropout))
         self.q_networks = []
         for idx in range(self.n_critics):
             q_net = nn.Sequential(*create_mlp(inputs, 1, widths, post_linear_modules=extra))
@@ -66,24 +80,27 @@ class RegularizedCritic(ContinuousCritic):
 
 class FeatureSACPolicy(MultiInputPolicy):
     """SB3's SAC ``MultiInputPolicy``; ``critic_layer_norm`` builds :class:`RegularizedCritic`
-    critics (with ``critic_dropout``)."""
+    critics (with ``critic_dropout``), ``crossq`` batch-norm ones."""
 
     def __init__(
         self, *args: Any, critic_layer_norm: bool = False, critic_dropout: float = 0.0,
-        **kwargs: Any,
+        crossq: bool = False, **kwargs: Any,
     ) -> None:  # fmt: skip
         self.critic_layer_norm, self.critic_dropout = critic_layer_norm, critic_dropout
+        self.crossq = crossq
         super().__init__(*args, **kwargs)
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> Any:
-        if not self.critic_layer_norm:
+        if not (self.critic_layer_norm or self.crossq):
             return super().make_critic(features_extractor)
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
-        return RegularizedCritic(**kwargs, dropout=self.critic_dropout).to(self.device)
+        critic = RegularizedCritic(**kwargs, dropout=self.critic_dropout, batch_norm=self.crossq)
+        return critic.to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(critic_layer_norm=self.critic_layer_norm, critic_dropout=self.critic_dropout)
+        data.update(critic_layer_norm=self.critic_layer_norm, critic_dropout=self.critic_dropout,
+                    crossq=self.crossq)  # fmt: skip
         return data
 
 

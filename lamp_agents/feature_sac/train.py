@@ -341,7 +341,7 @@ def read_run(logdir: str | Path) -> dict[str, Any]:
 # The fields that shape the pretrained networks (or what their inputs mean): a finetuning
 # loads those networks, so it keeps them as the pretraining set them.
 NETWORK_FIELDS = ("encoder", "encoder_checkpoint", "net_arch", "lang_dim", "critic_layer_norm",
-                  "critic_dropout")  # fmt: skip
+                  "critic_dropout", "crossq")  # fmt: skip
 
 
 def finetune(

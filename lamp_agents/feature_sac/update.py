@@ -9,6 +9,12 @@ SB3's ``SAC.train`` per gradient step (Haarnoja et al. 2018, learned temperature
 4. actor loss ``mean(alpha log pi(a~|s) - min_j Q_j(s, a~))`` on the updated critics, one step;
 5. Polyak averaging of the target critics.
 
+With ``crossq`` (Bhatt et al. 2024; the critics batch-normed, :class:`RegularizedCritic`) there
+are no target critics: steps 2-3 are one forward pass of the critics, in training mode, over
+``(s, a)`` and ``(s', a')`` together, so that both halves share the batch's normalisation; the
+target ``y`` takes the second half's values (no gradient), the loss the first half's. Step 4
+reads the critics in evaluation mode (their running statistics), and step 5 is skipped.
+
 What :class:`FeatureSAC` does differently, none of which changes a number:
 
 - step 4 computes no gradient for the critics' weights (SB3 computes them and zeroes them at the
@@ -43,6 +49,19 @@ def critic_values_at(critic: nn.Module, observations: dict, actions: torch.Tenso
         hidden = state_part + F.linear(actions, first.weight[:, width:])
         values.append(q_net[1:](hidden))
     return torch.cat(values, dim=1)
+
+
+def joint_values(
+    critic: nn.Module, observations: dict, actions: torch.Tensor, next_observations: dict,
+    next_actions: torch.Tensor,
+) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """CrossQ's critic pass: each critic's values at ``(s, a)`` (with gradients) and at
+    ``(s', a')`` (without), from one forward pass over both batches stacked, so that batch norm
+    sees, and normalises, the two together."""
+    n = len(actions)
+    stacked = {key: torch.cat([observations[key], next_observations[key]]) for key in observations}
+    values = critic(stacked, torch.cat([actions, next_actions]))
+    return [q[:n] for q in values], [q[n:].detach() for q in values]
 
 
 class FeatureSAC(SAC):
@@ -91,16 +110,26 @@ class FeatureSAC(SAC):
                 ent_coef = self.ent_coef_tensor
             logs["ent_coef"].append(ent_coef.detach())
 
-            # 2. the bootstrapped target
+            # 2. the bootstrapped target (and, with crossq, the critics' values in the same pass)
             with torch.no_grad():
                 next_actions, next_log_prob = self.actor.action_log_prob(data.next_observations)
-                next_q = torch.cat(self.critic_target(data.next_observations, next_actions), 1)
-                next_q = next_q.min(dim=1, keepdim=True).values
+            if self.policy.crossq:
+                current, next_values = joint_values(
+                    self.critic, data.observations, data.actions, data.next_observations,
+                    next_actions,
+                )  # fmt: skip
+            else:
+                current = None
+                with torch.no_grad():
+                    next_values = self.critic_target(data.next_observations, next_actions)
+            with torch.no_grad():
+                next_q = torch.cat(next_values, 1).min(dim=1, keepdim=True).values
                 next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
                 target = data.rewards + (1 - data.dones) * discounts * next_q
 
             # 3. critics
-            current = self.critic(data.observations, data.actions)
+            if current is None:
+                current = self.critic(data.observations, data.actions)
             critic_loss = 0.5 * sum(F.mse_loss(q, target) for q in current)
             self.critic.optimizer.zero_grad()
             critic_loss.backward()  # type: ignore[union-attr]
@@ -114,7 +143,11 @@ class FeatureSAC(SAC):
             trainable = [param.requires_grad for param in critic_params]  # a probe freezes some
             for param in critic_params:
                 param.requires_grad_(False)
+            if self.policy.crossq:  # the critics' running statistics
+                self.critic.set_training_mode(False)
             q_pi = critic_values_at(self.critic, data.observations, actions_pi)
+            if self.policy.crossq:
+                self.critic.set_training_mode(True)
             for param, flag in zip(critic_params, trainable, strict=True):
                 param.requires_grad_(flag)
             actor_loss = (ent_coef * log_prob - q_pi.min(dim=1, keepdim=True).values).mean()
@@ -135,6 +168,8 @@ class FeatureSAC(SAC):
             self.logger.record(f"train/{key}", float(torch.stack(values).mean()))
 
     def _update_targets(self, step: int, params: list, target_params: list) -> None:
+        if self.policy.crossq:  # no target critics
+            return
         if step % self.target_update_interval == 0:
             with torch.no_grad():
                 torch._foreach_lerp_(target_params, params, self.tau)
@@ -144,4 +179,4 @@ class FeatureSAC(SAC):
                     target_stats.copy_(stats)
 
 
-__all__ = ["FeatureSAC", "critic_values_at"]
+__all__ = ["FeatureSAC", "critic_values_at", "joint_values"]
