@@ -7,7 +7,8 @@ view's features with the proprio, against the proprio alone.
     python benchmarks/grasp_probe.py --env LampPickAndLift-v0
 
 Episodes are the task's scripted expert with a share of random actions (``--noise``), so the
-frames cover reaching, grasping, lifting and dropping; every third step is kept. The first
+frames cover reaching, grasping, lifting and dropping; every third step of the first ``--steps``
+is kept (fewer steps give more layouts, and so more goals, for the same frames). The first
 ``--fit`` layouts fit each probe, the rest are held out. The simulator's item position, grasp
 state and goal are read for this probe only; no agent sees them.
 """
@@ -27,7 +28,9 @@ from lamp_rewards.models.builtin import FrameEncoder
 NEAR = 0.08  # metres between the item and the tip, across the table, for the offset probe
 
 
-def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str, np.ndarray]:
+def collect(
+    env_id: str, layouts: int, noise: float, steps: int, every: int = 3
+) -> dict[str, np.ndarray]:
     env = gym.make(env_id)
     task = env.unwrapped.task
     item = task.item if hasattr(task, "item") else task.block  # the body to grasp
@@ -38,7 +41,7 @@ def collect(env_id: str, layouts: int, noise: float, every: int = 3) -> dict[str
         obs, _ = env.reset(seed=layout)
         rest = task.sim.position(item)[2]
         expert = lamp_envs.make_expert(env)
-        for step in range(lamp_envs.MAX_EPISODE_STEPS):
+        for step in range(steps):
             action = expert(obs)
             if rng.random() < noise:
                 action = rng.uniform(-1, 1, 4)
@@ -132,11 +135,13 @@ def main() -> None:
     parser.add_argument("--layouts", type=int, default=40)
     parser.add_argument("--fit", type=int, default=30)
     parser.add_argument("--noise", type=float, default=0.3)
+    parser.add_argument("--steps", type=int, default=lamp_envs.MAX_EPISODE_STEPS,
+                        help="steps of each episode (fewer: more layouts for the same frames)")
     parser.add_argument("--mlp", action="store_true",
                         help="also an MLP read-out of the views' features (rows marked MLP)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    data = collect(args.env, args.layouts, args.noise)
+    data = collect(args.env, args.layouts, args.noise, args.steps)
     n_fit = args.fit * (len(data["state"]) // args.layouts)
     held = slice(n_fit, None)
     grasped = data["grasped"][held] > 0.5
