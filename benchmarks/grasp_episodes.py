@@ -1,6 +1,7 @@
 """What a trained feature-SAC agent does in its greedy episodes of a grasp task: for each
 held-out layout, the steps it holds the item, how high it lifts it, how high the tip goes and
-how often the gripper command flips; with a figure of the first episodes over time.
+how often the gripper command flips, and the item's median lift over the episode's second half
+(where it is held); with a figure of the first episodes over time.
 
     python benchmarks/grasp_episodes.py RUN_LOGDIR [--episodes 10] [--figure out.png]
         [--forced-lift K]
@@ -114,7 +115,8 @@ def main() -> None:
               for i in range(args.episodes if args.forced_lift else 0)]  # fmt: skip
     print(f"{args.logdir} ({saved['env_id']}), {args.episodes} greedy episodes on held-out layouts")
     print(f"agent steps of {config.action_repeat} env step(s) each")
-    print("layout  success  steps held  first grasp  max lift (cm)  max tip z (m)  gripper flips"
+    print("layout  success  steps held  first grasp  max lift (cm)  late lift (cm)  max tip z (m)"
+          "  gripper flips"
           "  return  tip above grasp pt (cm)  fingers (cm)  contacts  hover xy (cm)"
           "  hover dz (cm)")  # fmt: skip
     for i, t in enumerate(traces):
@@ -125,9 +127,12 @@ def main() -> None:
         fingers = " ".join(f"{100 * f:.1f}" for f in t["hold_fingers"]) or "-"
         contacts = t["hold_contacts"][0] if len(t["hold_contacts"]) else "-"
         half = len(t["tip_xy"]) // 2
-        hover_xy, hover_dz = (100 * np.median(t[k][half:]) for k in ("tip_xy", "tip_dz"))
+        hover_xy, hover_dz, late_lift = (
+            100 * np.median(t[k][half:]) for k in ("tip_xy", "tip_dz", "lift")
+        )
         print(f"{i:6d}  {t['success'][0]:7.0f}  {len(held):10d}  {first:>11s}  "
-              f"{100 * t['lift'].max():13.1f}  {t['tip_z'].max():13.3f}  {flips:13d}  "
+              f"{100 * t['lift'].max():13.1f}  {late_lift:14.1f}  {t['tip_z'].max():13.3f}  "
+              f"{flips:13d}  "
               f"{t['return'][0]:6.1f}  {above:>23s}  {fingers:>12s}  {contacts:>8s}  "
               f"{hover_xy:13.1f}  {hover_dz:13.1f}")  # fmt: skip
     if forced:

@@ -66,6 +66,8 @@ class FeatureSACConfig(SideBySideEvaluation):
     # (the next state's values come from the critic itself, in one forward pass with the
     # batch's), and Adam's beta1 0.5 for actor and critics.
     crossq: bool = False
+    # Rewards minus the replay's mean reward (lamp_agents.feature_sac.replay; Naik et al. 2024).
+    reward_centering: bool = False
     action_repeat: int = 1  # env steps per agent step; budgets count env steps
     n_envs: int = 1
     max_episode_steps: int = 150  # the envs' own episode length
@@ -138,6 +140,9 @@ class FeatureSACConfig(SideBySideEvaluation):
                 f"demo_fraction {self.demo_fraction} and success_fraction "
                 f"{self.success_fraction} are shares of one batch: their sum must be <= 1"
             )
+        if self.demo_episodes and self.reward_centering:
+            raise ValueError("reward_centering is not built for demo_episodes (the "
+                             "demonstrations' rewards would not be centred)")  # fmt: skip
         if self.novelty not in NOVELTIES:
             raise ValueError(f"novelty must be one of {NOVELTIES}, got {self.novelty!r}")
         if not 0.0 <= self.alpha <= 1.0:
@@ -158,6 +163,7 @@ class FeatureSACConfig(SideBySideEvaluation):
                 "gamma": self.gamma,
                 "success_fraction": self.success_fraction,
                 "demo_fraction": self.demo_fraction if self.demo_episodes else 0.0,
+                "reward_centering": self.reward_centering,
             },
             "learning_rate": self.learning_rate,
             "buffer_size": self.buffer_size,

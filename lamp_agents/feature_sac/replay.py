@@ -1,5 +1,5 @@
-"""Feature-SAC's replay buffer: SB3's ``DictReplayBuffer`` with n-step returns and a share of
-every batch drawn from the agent's own successful episodes.
+"""Feature-SAC's replay buffer: SB3's ``DictReplayBuffer`` with n-step returns, a share of
+every batch drawn from the agent's own successful episodes, and centred rewards.
 
 - **n-step returns** (``n_steps > 1``, DrQ-v2 and URLB use 3): a sampled transition's reward is
   ``sum_{k<m} gamma^k r_{t+k}`` and its bootstrap discount ``gamma^m``, ``m = n_steps`` or fewer
@@ -10,6 +10,11 @@ every batch drawn from the agent's own successful episodes.
   online episodes): once an episode ends with ``info["is_success"]`` true, all its transitions
   are marked, and that fraction of each batch is drawn from marked transitions (uniformly from
   the whole buffer while none are marked). No demonstration enters: these are the agent's own.
+- **Reward centering** (``reward_centering``, after Naik et al. 2024): every reward a batch
+  sums is ``r - r_mean``, ``r_mean`` the mean of the rewards the buffer holds. Where episodes
+  only truncate (every lamp task's), bootstrapping through the time limit, this shifts every
+  Q-value by ``r_mean / (1 - gamma)`` and leaves the best policy as it was; the critics then
+  fit the differences between actions rather than a large offset common to all of them.
 - **Demonstrations** (only where :meth:`FeatureReplayBuffer.use_demonstrations` gave it a store
   of the scripted expert's episodes, :mod:`lamp_agents.feature_sac.demonstrations`; never in
   the LAMP protocol): ``demo_fraction`` of each batch is drawn from that store, the rest as
@@ -34,7 +39,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 
 class FeatureReplayBuffer(DictReplayBuffer):
-    """A ``DictReplayBuffer`` with ``n_steps``-step returns and ``success_fraction``."""
+    """A ``DictReplayBuffer`` with ``n_steps``-step returns, ``success_fraction`` and
+    ``reward_centering``."""
 
     extra_arrays = ("successful",)  # per-transition state a saved replay keeps beside SB3's
 
@@ -51,6 +57,7 @@ class FeatureReplayBuffer(DictReplayBuffer):
         gamma: float = 0.99,
         success_fraction: float = 0.0,
         demo_fraction: float = 0.0,
+        reward_centering: bool = False,
     ) -> None:
         if not isinstance(n_steps, int) or n_steps < 1:
             raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
@@ -65,7 +72,7 @@ class FeatureReplayBuffer(DictReplayBuffer):
         self.n_steps, self.gamma, self.success_fraction = n_steps, gamma, success_fraction
         self.successful = np.zeros((self.buffer_size, self.n_envs), bool)
         self.episode_start = np.zeros(self.n_envs, np.int64)  # buffer position of each episode
-        self.demo_fraction = demo_fraction
+        self.demo_fraction, self.reward_centering = demo_fraction, reward_centering
         self.demonstrations: FeatureReplayBuffer | None = None
 
     def use_demonstrations(self, store: FeatureReplayBuffer) -> None:
@@ -146,6 +153,9 @@ class FeatureReplayBuffer(DictReplayBuffer):
         last = np.where(ended.any(axis=1), ended.argmax(axis=1), self.n_steps - 1)
         summed = offsets[None, :] <= last[:, None]
         rewards = self._normalize_reward(self.rewards[window, column], env)
+        if self.reward_centering:
+            upper = self.buffer_size if self.full else self.pos
+            rewards = rewards - self._normalize_reward(self.rewards[:upper], env).mean()
         returns = (rewards * self.gamma**offsets * summed).sum(axis=1, keepdims=True)
         final = (rows + last) % self.buffer_size
         terminal = self.dones[final, envs] * (1 - self.timeouts[final, envs])

@@ -71,6 +71,27 @@ def test_n_step_sums_stop_at_the_newest_transition():
     assert samples.dones.flatten().tolist() == [0, 0]  # bootstrapped, not terminal
 
 
+def test_centred_rewards_are_the_n_step_sums_of_rewards_minus_the_buffers_mean():
+    gamma = 0.5
+    first = [(1, False), (2, False), (4, False), (8, False)]  # mean of all six rewards: 10.5
+    episodes = [(first, False), ([(16, False), (32, False)], False)]
+    buffer = filled_buffer(episodes, n_steps=3, gamma=gamma, reward_centering=True)
+    plain = filled_buffer(episodes, n_steps=3, gamma=gamma)
+    rows = [0, 1, 2, 3, 4, 5]
+    centred, raw = batch(buffer, rows), batch(plain, rows)
+    m = 10.5
+    assert centred.rewards.flatten().tolist() == [
+        (1 - m) + 0.5 * (2 - m) + 0.25 * (4 - m), (2 - m) + 0.5 * (4 - m) + 0.25 * (8 - m),
+        (4 - m) + 0.5 * (8 - m), 8 - m, (16 - m) + 0.5 * (32 - m), 32 - m,
+    ]  # fmt: skip
+    for field in ("discounts", "dones", "next_observations"):  # only the rewards change
+        assert str(getattr(centred, field)) == str(getattr(raw, field))
+    with pytest.raises(ValueError, match="reward_centering is not built for demo_episodes"):
+        get_config("tiny", reward_centering=True, demo_episodes=2)
+    config = get_config("tiny", reward_centering=True)
+    assert config.sac_kwargs()["replay_buffer_kwargs"]["reward_centering"] is True
+
+
 def test_one_step_samples_are_sb3s():
     buffer = filled_buffer([([(1, False), (2, False), (5, True)], False)], gamma=0.9)
     samples = batch(buffer, [0, 1, 2])
