@@ -191,6 +191,12 @@ class FeatureSACConfig(SideBySideEvaluation):
         }
 
 
+# The fields that shape the pretrained networks (or what their inputs mean): a finetuning
+# loads those networks, so it keeps them as the pretraining set them.
+NETWORK_FIELDS = ("encoder", "encoder_checkpoint", "net_arch", "lang_dim", "critic_layer_norm",
+                  "critic_dropout", "crossq")  # fmt: skip
+
+
 PRESETS: dict[str, FeatureSACConfig] = {
     "default": FeatureSACConfig(),
     # Tests and smoke runs: a tiny buffer and network, updates from the 50th step.
@@ -211,4 +217,6 @@ def get_config(preset: str = "default", **overrides: Any) -> FeatureSACConfig:
     return preset_config("feature-SAC", PRESETS, preset, **overrides)
 
 
-__all__ = ["FINETUNE_CRITICS", "NOVELTIES", "PRESETS", "FeatureSACConfig", "get_config"]
+__all__ = [
+    "FINETUNE_CRITICS", "NETWORK_FIELDS", "NOVELTIES", "PRESETS", "FeatureSACConfig", "get_config",
+]  # fmt: skip

@@ -43,7 +43,7 @@ from lamp_agents.common.runs import (
     run_record,
 )
 from lamp_agents.common.settings import finetuning_config
-from lamp_agents.feature_sac.config import PRESETS, FeatureSACConfig, get_config
+from lamp_agents.feature_sac.config import NETWORK_FIELDS, PRESETS, FeatureSACConfig, get_config
 from lamp_agents.feature_sac.demonstrations import add_demonstrations
 from lamp_agents.feature_sac.features import FrozenFeatureVecEnv
 from lamp_agents.feature_sac.novelty import FeatureDisagreementVecEnv
@@ -336,12 +336,6 @@ def read_run(logdir: str | Path) -> dict[str, Any]:
         values.setdefault("finetune_critic", "probe" if values.pop("critic_probe") else "bodies")
     saved["config"] = get_config("default", **{k: v for k, v in values.items() if k in known})
     return saved
-
-
-# The fields that shape the pretrained networks (or what their inputs mean): a finetuning
-# loads those networks, so it keeps them as the pretraining set them.
-NETWORK_FIELDS = ("encoder", "encoder_checkpoint", "net_arch", "lang_dim", "critic_layer_norm",
-                  "critic_dropout", "crossq")  # fmt: skip
 
 
 def finetune(

@@ -13,14 +13,14 @@ from lamp_agents.feature_sac import train, update
 from lamp_agents.feature_sac.config import get_config
 
 
-def crossq_agent(**overrides):
-    config = get_config("tiny", crossq=True, max_episode_steps=20, learning_starts=20, **overrides)
+def tiny_agent(crossq: bool = True):
+    config = get_config("tiny", crossq=crossq, max_episode_steps=20, learning_starts=20)
     venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
     return train.new_agent(config, venv, seed=0)
 
 
 def test_crossq_critics_are_batch_normed_and_their_targets_never_move():
-    agent = crossq_agent()
+    agent = tiny_agent()
     for q_net in agent.policy.critic.q_networks:
         assert [type(m) for m in q_net] == [nn.Linear, nn.BatchNorm1d, nn.ReLU] * 2 + [nn.Linear]
     for optimizer in (agent.actor.optimizer, agent.critic.optimizer):
@@ -38,7 +38,7 @@ def test_crossq_critics_are_batch_normed_and_their_targets_never_move():
 
 
 def test_the_crossq_critic_update_is_the_joint_pass_by_hand():
-    agent = crossq_agent()
+    agent = tiny_agent()
     agent.learn(30)
     critic, actor = agent.critic, agent.actor
     params = list(critic.parameters())
@@ -86,9 +86,7 @@ def test_the_crossq_critic_update_is_the_joint_pass_by_hand():
 
 @pytest.mark.parametrize("crossq", [False, True])
 def test_the_actor_reads_the_critics_running_statistics_under_crossq(crossq, monkeypatch):
-    config = get_config("tiny", crossq=crossq, max_episode_steps=20, learning_starts=20)
-    venv = train.make_task_venv("LampReachTarget-v0", config, train.Models(config), seed=0)
-    agent = train.new_agent(config, venv, seed=0)
+    agent = tiny_agent(crossq)
     modes = []
     original = update.critic_values_at
 
@@ -106,7 +104,7 @@ def test_crossq_settings_that_cannot_work_are_refused_and_fresh_critics_forget_s
         get_config("tiny", crossq=True, critic_layer_norm=True)
     with pytest.raises(ValueError, match="batch-norm statistics"):
         get_config("tiny", crossq=True, finetune_critic="probe")
-    agent = crossq_agent()
+    agent = tiny_agent()
     agent.learn(30)
     norm = agent.critic.q_networks[0][1]
     assert norm.running_mean.abs().sum() > 0
