@@ -24,6 +24,7 @@ from lamp_agents.common.arguments import (
     non_negative_int,
     positive_int,
     prompt_style,
+    refuse,
     run_seed,
     unit_interval,
 )
@@ -58,7 +59,7 @@ def _experiment_command(name: str, parser: argparse.ArgumentParser) -> Callable[
         try:
             return getattr(commands, name)(args)
         except (ValueError, OSError) as error:  # OSError: a logdir that is a file, unwritable
-            parser.error(str(error))  # exits with status 2 and the message (valid names too)
+            refuse(parser, str(error))  # the message names the valid values
 
     return handler
 
@@ -69,7 +70,7 @@ def _diagnose(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     kind = logdir_kind(args.logdir)
     if kind not in (None, "mwm"):
         what = "an experiment's logdir" if kind == "experiment" else f"a {kind} agent's run"
-        parser.error(f"{args.logdir} is {what}: lamp diagnose checks an MWM run's folder "
+        refuse(parser, f"{args.logdir} is {what}: lamp diagnose checks an MWM run's folder "
                      "(lamp train / finetune --agent mwm)")  # fmt: skip
     try:
         diagnosis = diagnose(
@@ -78,7 +79,7 @@ def _diagnose(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         )  # fmt: skip
         files = save(diagnosis, args.out or Path(args.logdir) / "diagnosis")
     except (ValueError, OSError) as error:  # FileNotFoundError: no checkpoint there
-        parser.error(str(error))
+        refuse(parser, str(error))
     print(diagnosis.table())
     for path in files:
         print(f"wrote {path}")
@@ -107,9 +108,9 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
                 _check_instruction(args)
             return getattr(commands, name)(args)
         except ValueError as error:
-            parser.error(str(error) + ("" if chosen else _other_agent_hint(args)))
+            refuse(parser, str(error) + ("" if chosen else _other_agent_hint(args)))
         except (OSError, LogdirInUse) as error:  # OSError: a bad or unwritable path
-            parser.error(str(error))
+            refuse(parser, str(error))
 
     return handler
 

@@ -5,10 +5,18 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import NoReturn
 
 from lamp_envs.arguments import checked, non_negative_int, positive_int
 from lamp_envs.seeds import check_run_seed
 from lamp_rewards import PROMPT_STYLES
+
+
+def refuse(parser: argparse.ArgumentParser, message: str) -> NoReturn:
+    """Exit with status 2 and ``message`` alone: a command refused once its line has parsed (a
+    bad setting, a folder of another kind), which the message explains. ``parser.error`` would
+    print the usage block first, as if the line were malformed."""
+    parser.exit(2, f"{parser.prog}: error: {message}\n")
 
 
 def run_seed(text: str) -> int:

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from lamp_agents.common.arguments import refuse
 from lamp_agents.experiment.plots import RUN_FILES
 from lamp_agents.experiment.stats import SUMMARY_FILE, arm_order, load_curves, summary_table
 from lamp_agents.experiment.storage import RUNS_DONE_FILE, read_rows, row_key
@@ -279,7 +280,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             print(render(path, args.only))
         except (OSError, ValueError) as error:  # no such path, or no runs or tables in it
-            parser.error(str(error))
+            refuse(parser, str(error))
     return 0
 
 

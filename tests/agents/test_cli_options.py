@@ -81,6 +81,15 @@ def test_a_field_set_twice_is_refused(tmp_path, capsys) -> None:
     assert not (tmp_path / "run").exists()
 
 
+def test_a_refused_setting_prints_its_message_without_the_usage_block(tmp_path, capsys) -> None:
+    """The usage block is for a line argparse cannot parse; a setting refused after parsing
+    says only what is wrong."""
+    argv = ["train", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "run")]
+    err = refused([*argv, "--set", "gama=0.9"], capsys)
+    assert err.startswith("lamp train: error: ") and "gama" in err and "usage:" not in err
+    assert "usage: lamp train" in refused([*argv, "--steps", "many"], capsys)
+
+
 def test_the_presets_line_of_the_help_names_every_agents_presets() -> None:
     from lamp_agents.cli import AGENT_PRESETS
 
