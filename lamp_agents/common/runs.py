@@ -329,9 +329,9 @@ class CurveLog:
 
     def write(self, step: int, scores: Mapping[str, float]) -> dict[str, Any]:
         """Append the evaluation at env step ``step`` (``success_rate``, ``return`` and, where
-        the env has one, ``eval_return``); returns the row."""
+        the env has one, ``eval_return``, else left empty); returns the row."""
         row = {"step": step, "success_rate": scores["success_rate"], "return": scores["return"],
-               "eval_return": scores.get("eval_return", 0.0),
+               "eval_return": scores.get("eval_return", ""),
                "seconds": round(self.offset + time.monotonic() - self.start, 3)}  # fmt: skip
         append_rows(self.path, CURVE_COLUMNS, [row])
         self.last_step = step
@@ -344,9 +344,10 @@ def read_curve(logdir: str | Path) -> list[dict[str, str]]:
 
 
 def evaluation_at(logdir: str | Path, step: int) -> dict[str, float] | None:
-    """The scores of the evaluation ``curve.csv`` holds at env step ``step``, if any."""
+    """The scores of the evaluation ``curve.csv`` holds at env step ``step``, if any (without
+    ``eval_return`` where the row leaves it empty: a task's)."""
     rows = [r for r in read_curve(logdir) if int(r["step"]) == step]
-    return {k: float(rows[-1][k]) for k in CURVE_COLUMNS[1:4]} if rows else None
+    return {k: float(rows[-1][k]) for k in CURVE_COLUMNS[1:4] if rows[-1][k]} if rows else None
 
 
 __all__ = [

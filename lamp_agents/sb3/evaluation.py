@@ -23,8 +23,9 @@ from lamp_envs.seeds import EVAL_SEED_BASE
 def evaluate(
     agent: BaseAlgorithm, venv: VecEnv, episodes: int, seed_base: int = EVAL_SEED_BASE
 ) -> dict[str, float]:
-    """Greedy success rate, mean return and mean ``info["eval_reward"]`` sum (the pretraining
-    env's reach-and-grasp score; 0 on tasks) over ``episodes`` layouts ``seed_base + i``.
+    """Greedy success rate, mean return and, where the env reports one, the mean
+    ``info["eval_reward"]`` sum (``eval_return``: the pretraining env's reach-and-grasp score;
+    tasks have none) over ``episodes`` layouts ``seed_base + i``.
 
     The layouts run in waves of ``venv.num_envs`` side by side, so the encoders and the policy
     see one batch per step instead of one frame: episode ``i`` is layout ``seed_base + i``
@@ -34,6 +35,7 @@ def evaluate(
     if episodes <= 0:
         raise ValueError(f"episodes must be positive, got {episodes}")
     successes, returns, eval_returns = [], [], []
+    scored = False  # whether the env reports an eval_reward
     for first in range(0, episodes, venv.num_envs):
         wave = min(venv.num_envs, episodes - first)
         venv.seed(seed_base + first)
@@ -44,17 +46,17 @@ def evaluate(
             action, _ = agent.predict(obs, deterministic=True)
             obs, rewards, dones, infos = venv.step(action)
             totals += np.where(running, rewards, 0.0)
+            scored = scored or any("eval_reward" in i for i in infos)
             eval_totals += running * np.array([i.get("eval_reward", 0.0) for i in infos], float)
             for i in np.flatnonzero(running & dones):
                 successes.append(float(infos[i].get("is_success", False)))
                 returns.append(totals[i])
                 eval_returns.append(eval_totals[i])
                 running[i] = False
-    return {
-        "success_rate": float(np.mean(successes)),
-        "return": float(np.mean(returns)),
-        "eval_return": float(np.mean(eval_returns)),
-    }
+    scores = {"success_rate": float(np.mean(successes)), "return": float(np.mean(returns))}
+    if scored:
+        scores["eval_return"] = float(np.mean(eval_returns))
+    return scores
 
 
 class StepReporter(BaseCallback):

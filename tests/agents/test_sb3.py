@@ -299,6 +299,14 @@ def test_evaluation_in_waves_of_envs_scores_the_same_layouts_as_one_env(n_envs):
     assert other["return"] != pytest.approx(one["return"], rel=1e-5)  # the layouts matter
 
 
+def test_evaluation_scores_eval_return_only_where_the_env_reports_one():
+    task = evaluate(StatePolicy(), reach_venv(1, max_episode_steps=6), 2)
+    assert sorted(task) == ["return", "success_rate"]  # a task has no eval_reward: not a 0
+    pretraining = make_vec_env("LampPretrain-v0", n_envs=1, seed=0,
+                               env_kwargs={"image_size": SIZE, "max_episode_steps": 6})  # fmt: skip
+    assert "eval_return" in evaluate(StatePolicy(), pretraining, 2)
+
+
 def test_evaluation_refuses_no_episodes():
     with pytest.raises(ValueError, match="episodes must be positive"):
         evaluate(StatePolicy(), reach_venv(1, max_episode_steps=6), 0)
