@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -425,7 +426,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not any(isinstance(handler, _PrintHandler) for handler in package_log.handlers):
         package_log.addHandler(_PrintHandler())
         package_log.setLevel(logging.INFO)
-    return args.handler(args)
+    try:
+        return args.handler(args)
+    except KeyboardInterrupt:  # Ctrl-C: one line, not the traceback of wherever it landed
+        resumes = args.command in ("train", "pretrain", "finetune", "experiment")
+        again = " (the same command goes on from the last checkpoint)" if resumes else ""
+        print(f"\nlamp {args.command}: interrupted{again}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -35,10 +35,9 @@ def config(args: argparse.Namespace) -> Any:
 
 
 def _common(args: argparse.Namespace) -> dict[str, Any]:
-    if args.no_progress:  # transformers' "Loading weights" bar too
-        from transformers.utils import logging as transformers_logging
+    from transformers.utils import logging as transformers_logging
 
-        transformers_logging.disable_progress_bar()
+    transformers_logging.disable_progress_bar()  # its "Loading weights" bar garbles the run's
     return {"seed": args.seed, "eval_every": args.eval_every, "device": args.device,
             "progress": not args.no_progress}  # fmt: skip
 

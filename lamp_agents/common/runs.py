@@ -205,15 +205,15 @@ def check_pretrained(pretrained: str | Path, agent: str) -> dict[str, Any]:
     clear error (a file, another agent's run, an unfinished or a task run)."""
     pretrained = Path(pretrained)
     if pretrained.is_file():
-        raise ValueError(
-            f"--checkpoint takes a pretraining's logdir (the folder lamp pretrain wrote), not "
-            f"the file {pretrained}: give {pretrained.parent}"
-        )
+        hint = f": give {pretrained.parent}" if read_record(pretrained.parent) else ""
+        raise ValueError(f"--checkpoint takes a pretraining's logdir (the folder lamp pretrain "
+                         f"wrote), not the file {pretrained}{hint}")  # fmt: skip
     saved = read_record(pretrained)
     if saved is None:
         raise FileNotFoundError(f"{pretrained} holds no lamp run (no {CONFIG_FILE})")
     if saved.get("agent") != agent:
-        raise ValueError(f"{pretrained} is a {saved.get('agent')} run, not a {agent} pretraining")
+        raise ValueError(f"{pretrained} is a {saved.get('agent')} run, not a {agent} pretraining "
+                         f"(finetune it with --agent {saved.get('agent')})")  # fmt: skip
     if saved.get("kind") != "pretrain":
         raise ValueError(f"{pretrained} is a {saved.get('kind')} run, not a pretraining")
     if read_done(pretrained) is None:
@@ -236,6 +236,8 @@ def finetune_instruction(
         instruction = earlier.get("instruction")
     if instruction is None and tune_instruction > 1:
         instruction = tune()
+        log.info(f"conditioning on {instruction!r}, the best zero-shot of {env_id}'s first "
+                 f"{tune_instruction} instructions")  # fmt: skip
     return instruction or lamp_envs.instructions(env_id)[0]
 
 
@@ -274,7 +276,7 @@ def open_run(logdir: str | Path, record: dict[str, Any]) -> Iterator[OpenRun]:
 
 def _last_evaluation(logdir: Path) -> str:
     rows = read_curve(logdir)
-    return f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation"
+    return f"its last evaluation at env step {rows[-1]['step']}" if rows else "no evaluation yet"
 
 
 def _forget_unstarted(logdir: Path, existed: bool) -> None:

@@ -73,10 +73,11 @@ class StepReporter(BaseCallback):
 
 
 def progress_bar(
-    steps: int, action_repeat: int = 1
+    steps: int, action_repeat: int = 1, done: int = 0
 ) -> tuple[StepReporter, Callable[[], None]]:
-    """A tqdm bar over ``steps`` env steps: its callback and the function that closes it."""
-    bar = tqdm(total=steps, unit="step", dynamic_ncols=True)
+    """A tqdm bar over ``steps`` env steps, ``done`` of them made before (a resumed run's,
+    left out of its rate): its callback and the function that closes it."""
+    bar = tqdm(total=steps, initial=done, unit="step", dynamic_ncols=True)
     return StepReporter(bar.update, action_repeat), bar.close
 
 

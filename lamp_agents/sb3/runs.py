@@ -48,6 +48,19 @@ class _Evaluations(BaseCallback):
         return True
 
 
+class _Budget(BaseCallback):
+    """Ends an on-policy agent's learning at its budget, ``steps`` agent steps, mid-rollout:
+    SB3 would finish the rollout and overshoot by up to ``n_steps`` per env. (An off-policy
+    agent's learning ends at the budget by itself.)"""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+
+    def _on_step(self) -> bool:
+        return self.num_timesteps < self.steps
+
+
 def _keeps_replay(agent: BaseAlgorithm) -> bool:
     return isinstance(agent, OffPolicyAlgorithm) and can_save(agent.replay_buffer)
 
@@ -99,23 +112,26 @@ def learn(
         last = evaluate(agent, eval_venv, episodes)
         row = curve.write(env_steps, last)
         if progress:
+            score = f"  eval_return {row['eval_return']:8.2f}" if "eval_return" in last else ""
             tqdm.write(f"step {env_steps:>7}  success {row['success_rate']:.2f}  "
-                       f"return {row['return']:8.2f}  {row['seconds']:6.0f} s")  # fmt: skip
+                       f"return {row['return']:8.2f}{score}  {row['seconds']:6.0f} s")  # fmt: skip
         with replacing(path) as tmp:
             agent.save(tmp)
         save_env_state(agent.get_env(), run.logdir / ENV_STATE_FILE, agent.num_timesteps)
         if _keeps_replay(agent):
             save_replay(agent.replay_buffer, run.logdir / REPLAY_FILE, agent.num_timesteps)
 
+    budget = -(-steps // action_repeat)  # agent steps
     callbacks: list[BaseCallback] = [_Evaluations(save, eval_every, action_repeat)]
+    if not isinstance(agent, OffPolicyAlgorithm):
+        callbacks.append(_Budget(budget))
     if report is not None:
         callbacks.append(StepReporter(report, action_repeat))
     close = None
     if progress:
-        bar, close = progress_bar(steps, action_repeat)
-        bar.report(done)
+        bar, close = progress_bar(steps, action_repeat, done)
         callbacks.append(bar)
-    remaining = -(-steps // action_repeat) - agent.num_timesteps
+    remaining = budget - agent.num_timesteps
     try:
         if remaining > 0:
             agent.learn(remaining, callback=CallbackList(callbacks),

@@ -210,8 +210,9 @@ def _checkpoint_file(checkpoint: str | Path | None) -> Path:
     if checkpoint is None:
         raise ValueError(
             "R3M needs a local checkpoint: the model.pt that r3m.load_r3m downloads (e.g. "
-            "~/.r3m/r3m_50/model.pt, with its config.yaml), or the folder holding it; "
-            "nothing is downloaded here"
+            "~/.r3m/r3m_50/model.pt, with its config.yaml), or the folder holding it, given as "
+            "the reward checkpoint (--reward-checkpoint on the command line); nothing is "
+            "downloaded here"
         )
     path = Path(checkpoint).expanduser()
     if path.is_dir():

@@ -107,3 +107,31 @@ def test_finetune_help_leaves_out_what_finetuning_takes_from_its_pretraining(cap
     usage = capsys.readouterr().out
     assert "--preset" not in usage and "--reward-model" not in usage
     assert "agent presets" not in usage
+
+
+def test_ctrl_c_says_how_to_go_on_in_one_line(monkeypatch, capsys) -> None:
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(commands, "train", interrupted)
+    assert main(["train", "--env", "LampReachTarget-v0", "--logdir", "unused"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == (
+        "lamp train: interrupted (the same command goes on from the last checkpoint)"
+    )
+
+
+def test_a_checkpoint_of_the_wrong_kind_is_refused_with_the_way_out(tmp_path, capsys) -> None:
+    pre = tmp_path / "pre"
+    pre.mkdir()
+    saved = {"agent": "mwm", "kind": "pretrain", "config": {}}
+    (pre / "config.json").write_text(json.dumps(saved))
+    (pre / "checkpoint.pt").write_text("")
+    argv = ["finetune", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "ft")]
+    err = refused([*argv, "--checkpoint", str(pre)], capsys)
+    assert "is a mwm run, not a feature-sac pretraining (finetune it with --agent mwm)" in err
+    err = refused([*argv, "--agent", "mwm", "--checkpoint", str(pre / "checkpoint.pt")], capsys)
+    assert f"not the file {pre / 'checkpoint.pt'}: give {pre}" in err
+    (tmp_path / "loose.pt").write_text("")  # in no run's folder: nothing to suggest
+    err = refused([*argv, "--agent", "mwm", "--checkpoint", str(tmp_path / "loose.pt")], capsys)
+    assert err.rstrip().endswith(f"not the file {tmp_path / 'loose.pt'}")

@@ -212,7 +212,9 @@ def test_a_tiny_pretrain_then_finetune_runs_through_the_cli(tmp_path, capsys):
     saved = json.loads((fin / "config.json").read_text())
     assert saved["pretrained"] == str(pre) and saved["config"]["alpha"] == 0.5
     assert saved["instruction"] in lamp_envs.instructions("LampReachTarget-v0")[:2]
-    assert "last evaluation" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "last evaluation" in out
+    assert f"conditioning on {saved['instruction']!r}, the best zero-shot of" in out
     figure = tmp_path / "curves.png"
     assert main(["plot", str(pre), str(fin), "--out", str(figure)]) == 0
     assert figure.stat().st_size > 10_000

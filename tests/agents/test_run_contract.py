@@ -81,7 +81,7 @@ def test_a_killed_run_resumes_a_finished_one_is_left_and_others_are_refused(
     rows = read_curve(logdir)
     assert rows[0] == first[0]  # kept as it was: the run went on, it did not start again
     steps = [int(row["step"]) for row in rows]
-    assert steps == sorted(set(steps)) and steps[:3] == [20, 40, 60]
+    assert steps == [20, 40, 60]  # PPO too: its rollouts stop at the budget, one row at its end
     assert {CONFIG_FILE, "curve.csv", DONE_FILE, CHECKPOINTS[agent]} <= {
         p.name for p in logdir.iterdir()
     }
@@ -122,19 +122,17 @@ def test_a_larger_budget_goes_on_from_the_finished_runs_last_checkpoint(
     argv = ["train", "--agent", agent, "--env", TASK, "--logdir", str(logdir), *TINY]
     assert main([*argv, "--steps", "40"]) == 0
     first = read_curve(logdir)
-    ended = int(first[-1]["step"])  # 40, or PPO's first whole rollout past it
-    assert [int(row["step"]) for row in first][:2] == [20, 40] and ended < 80
+    assert [int(row["step"]) for row in first] == [20, 40]
     capsys.readouterr()
 
     assert main([*argv, "--steps", "80"]) == 0
     out = capsys.readouterr().out
-    assert f"extending {logdir} from 40 to 80 env steps (its last evaluation at env step " \
-           f"{ended})" in out  # fmt: skip
+    assert f"extending {logdir} from 40 to 80 env steps (its last evaluation at env step 40)" in out
     rows = read_curve(logdir)
     assert rows[: len(first)] == first  # the first steps were not run again
     steps = [int(row["step"]) for row in rows]
-    assert steps == sorted(set(steps)) and 60 in steps and steps[-1] >= 80
-    assert f"finished ({steps[-1]} env steps)" in out
+    assert steps == [20, 40, 60, 80]
+    assert "finished (80 env steps)" in out
     assert json.loads((logdir / CONFIG_FILE).read_text())["steps"] == 80
     assert json.loads((logdir / DONE_FILE).read_text())["env_steps"] == steps[-1]
 
