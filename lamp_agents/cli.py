@@ -31,7 +31,7 @@ from lamp_agents.common.arguments import (
 )
 from lamp_agents.common.locks import LogdirInUse, check_run_logdir, logdir_kind
 from lamp_agents.common.registry import AGENTS, DEFAULT_AGENT, get_agent
-from lamp_agents.common.runs import EVAL_EVERY
+from lamp_agents.common.runs import EVAL_EVERY, package_version
 from lamp_agents.experiment import ARMS, PRESETS, TASK_IDS
 from lamp_agents.experiment.backends import BACKENDS
 from lamp_agents.experiment.commands import DEFAULT_PRESET
@@ -233,6 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
         "pretrain / finetune command resumes a killed run and does nothing for a finished "
         "one; the same --logdir with other settings is refused, naming them.",
     )
+    parser.add_argument("--version", action="version", version=f"lamp {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     exp = sub.add_parser(

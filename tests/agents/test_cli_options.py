@@ -10,7 +10,7 @@ import pytest
 from lamp_agents.cli import build_parser, main
 from lamp_agents.common import commands
 from lamp_agents.common.registry import AGENTS
-from lamp_agents.common.runs import EVAL_EVERY
+from lamp_agents.common.runs import EVAL_EVERY, package_version
 
 RUN = ["train", "--agent", "mwm", "--env", "LampReachTarget-v0", "--logdir", "unused"]
 
@@ -135,3 +135,10 @@ def test_a_checkpoint_of_the_wrong_kind_is_refused_with_the_way_out(tmp_path, ca
     (tmp_path / "loose.pt").write_text("")  # in no run's folder: nothing to suggest
     err = refused([*argv, "--agent", "mwm", "--checkpoint", str(tmp_path / "loose.pt")], capsys)
     assert err.rstrip().endswith(f"not the file {tmp_path / 'loose.pt'}")
+
+
+def test_version_names_the_installed_package(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"lamp {package_version()}"
