@@ -121,15 +121,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     unknown = sorted(set(args.envs) - set(lamp_envs.ENV_IDS))
     if unknown:
         parser.error(f"unknown env ids {unknown}; valid: {list(lamp_envs.ENV_IDS)}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        parser.error(f"--out {args.out} is a file: give a folder (made if missing)")
     try:
         os.makedirs(args.out, exist_ok=True)
-    except OSError as error:  # a file there, or no right to write
+    except OSError as error:  # no right to write, a file above it
         parser.error(f"--out {args.out}: {error.strerror or error}")
     scene_grid(args.envs).save(os.path.join(args.out, "scenes.png"))
     with tqdm(total=args.episodes * len(args.envs), desc="expert episodes") as progress:
         rows = [expert_success_rate(e, args.episodes, progress=progress) for e in args.envs]
     print(write_table(rows, args.out))
-    print(f"wrote {args.out}/scenes.png and {args.out}/expert_success.csv")
+    print(f"wrote {args.out}/scenes.png, {args.out}/expert_success.csv and .md")
 
 
 if __name__ == "__main__":

@@ -40,5 +40,5 @@ def test_the_demo_refuses_an_out_that_is_a_file(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["--out", str(taken), "--envs", "LampReachTarget-v0", "--episodes", "1"])
     assert exit_info.value.code == 2
-    assert f"--out {taken}: File exists" in capsys.readouterr().err
+    assert f"--out {taken} is a file: give a folder" in capsys.readouterr().err
     assert taken.read_text() == "mine"
