@@ -52,7 +52,7 @@ class FeatureSACConfig(SideBySideEvaluation):
     buffer_size: int = 300_000
     batch_size: int = 256
     learning_starts: int = 1_000  # random actions before the first update
-    gamma: float = 0.99
+    gamma: float = 0.97  # against SAC's usual 0.99: chosen on the cup (docs/results/grasping.md)
     tau: float = 0.005
     train_freq: int = 1  # env steps per update round
     gradient_steps: int = 1  # updates per round
