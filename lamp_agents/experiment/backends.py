@@ -67,12 +67,12 @@ def run_units(
     waiting: dict[Pretraining, list[Run]],
     ready: list[Run],
     bar: tqdm,
-    on_done: Callable[[Run], None],
+    on_done: Callable[[Unit], None],
     step_file: Callable[[Unit], Path],
 ) -> None:
     """Pretrain ``waiting``'s keys and train every run (``ready`` at once, the others after
     their pretraining) on ``backend``; the units' step files move ``bar``, ``on_done`` gets
-    each run that ends."""
+    each pretraining and run that ends well."""
     pending: dict[Any, Unit] = {}
     counted: list[Path] = []  # the step files of the units started in this call
 
@@ -99,9 +99,9 @@ def run_units(
             failure = backend.outcome(handle)
             if failure is not None:
                 failures.append(f"{unit.name}: {failure}")
-            elif isinstance(unit, Run):
-                on_done(unit)
-            elif not backend.chains:
+                continue
+            on_done(unit)
+            if isinstance(unit, Pretraining) and not backend.chains:
                 for run in waiting[unit]:
                     submit(run)
     refresh()

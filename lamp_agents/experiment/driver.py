@@ -24,6 +24,7 @@ from lamp_agents.experiment.backends import BACKENDS, Backend, LocalBackend, run
 from lamp_agents.experiment.grid import (
     DEFAULT_REWARD_MODEL,
     ExperimentConfig,
+    Pretraining,
     Run,
     default_logdir,
     make_grid,
@@ -39,6 +40,7 @@ from lamp_agents.experiment.units import (
     STEPS_FILE,
     AgentSpec,
     StepFile,
+    Unit,
     is_pretrained,
     pretrain_folder,
     pretrain_job,
@@ -135,26 +137,34 @@ def run_experiment(
         }
         total = len(waiting) * config.pretrain_steps + len(todo) * config.finetune_steps
         skipped = len(grid) - len(todo)
+        finished: list[Run] = []
+        pretrained: list[Pretraining] = []
+
+        def counts() -> str:
+            runs = f"runs done {skipped + len(finished)}/{len(grid)}"
+            if not waiting:
+                return runs
+            return f"pretrainings done {len(pretrained)}/{len(waiting)}, {runs}"
+
         bar = tqdm(
             total=total,
             desc=f"lamp experiment {config.name}",
             unit="step",
-            postfix=f"runs done {skipped}/{len(grid)}",
+            postfix=counts(),
             disable=not progress,
             dynamic_ncols=True,
         )
-        finished: list[Run] = []
 
-        def on_done(run: Run) -> None:
-            finished.append(run)
-            bar.set_postfix_str(f"runs done {skipped + len(finished)}/{len(grid)}")
+        def on_done(unit: Unit) -> None:
+            (pretrained if isinstance(unit, Pretraining) else finished).append(unit)
+            bar.set_postfix_str(counts())
 
         ready = [r for r in todo if r.pretraining not in waiting]
         try:
             # With every run done, neither a Ray instance nor a worker pool is started.
             if not todo or (backend == "local" and workers <= 0):
                 for job in waiting:
-                    pretrain_job(spec, job, logdir, bar.update)
+                    on_done(pretrain_job(spec, job, logdir, bar.update))
                 for run in todo:
                     on_done(train_run(spec, run, logdir, bar.update))
             else:

@@ -205,10 +205,14 @@ def test_a_unit_folder_the_run_contract_cannot_resume_is_started_over(tmp_path, 
 
 def test_an_ablation_grid_over_two_prompt_styles_runs(tmp_path, capsys):
     argv = ["experiment", "--preset", "tiny", "--arms", "lamp", "lamp",
-            "--prompt-styles", "2", "6", "--seeds", "0", "0", "--workers", "0", "--no-progress",
+            "--prompt-styles", "2", "6", "--seeds", "0", "0", "--workers", "0",
             *FEW_REPS, "--logdir", str(tmp_path)]  # fmt: skip
     assert main(argv) == 0
-    assert "2 run(s) finished" in capsys.readouterr().out  # repeated names count once
+    out, err = capsys.readouterr()
+    assert "2 run(s) finished" in out  # repeated names count once
+    # the progress bar counts the pretrainings as well as the runs
+    assert "pretrainings done 0/2, runs done 0/2" in err
+    assert "pretrainings done 2/2, runs done 2/2" in err
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert set(summary["arms"]) == {"lamp", "lamp@style6"}
     pretrainings = {p.name for p in (tmp_path / "pretrain").iterdir()}
