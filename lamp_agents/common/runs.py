@@ -200,6 +200,13 @@ def check_task(env_id: str) -> None:
         raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
 
 
+def check_pretrain_env(env_id: str, agent: str) -> None:
+    """A ValueError unless ``env_id`` is the pretraining env, the only one ``agent`` (its
+    name in the message) pretrains on."""
+    if env_id != lamp_envs.PRETRAIN_ENV_ID:
+        raise ValueError(f"{agent} pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}")
+
+
 def check_pretrained(pretrained: str | Path, agent: str) -> dict[str, Any]:
     """The record of a finished pretraining of ``agent`` in the logdir ``pretrained``, or a
     clear error (a file, another agent's run, an unfinished or a task run)."""
@@ -364,6 +371,7 @@ __all__ = [
     "OtherRun",
     "RunResult",
     "check_pretrained",
+    "check_pretrain_env",
     "check_task",
     "check_same",
     "evaluation_at",

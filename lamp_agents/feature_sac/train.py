@@ -34,6 +34,7 @@ from lamp_agents.common.runs import (
     EVAL_EVERY,
     OpenRun,
     RunResult,
+    check_pretrain_env,
     check_pretrained,
     check_task,
     finetune_instruction,
@@ -251,10 +252,7 @@ def pretrain(
     """Language-conditioned SAC on ``LampPretrain-v0``'s mixed reward (the only ``env_id`` it
     takes); the greedy evaluation episodes (unseen scenes, sampled prompts) log the
     reach-and-grasp ``eval_return``."""
-    if env_id != lamp_envs.PRETRAIN_ENV_ID:
-        raise ValueError(
-            f"feature-SAC pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}"
-        )
+    check_pretrain_env(env_id, "feature-SAC")
     config = get_config() if config is None else config
     _no_demonstrations(config, "pretraining")
     record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,

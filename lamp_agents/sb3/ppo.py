@@ -22,6 +22,7 @@ from lamp_agents.common.runs import (
     EVAL_EVERY,
     OpenRun,
     RunResult,
+    check_pretrain_env,
     check_pretrained,
     check_task,
     reward_settings,
@@ -181,8 +182,7 @@ def pretrain(
 ) -> RunResult:
     """PPO on ``LampPretrain-v0``'s ``alpha * r_RND + (1 - alpha) * r_LAMP`` (the only
     ``env_id`` it takes); evaluations log its reach-and-grasp return on unseen scenes."""
-    if env_id != lamp_envs.PRETRAIN_ENV_ID:
-        raise ValueError(f"PPO pretrains on {lamp_envs.PRETRAIN_ENV_ID} only, not {env_id!r}")
+    check_pretrain_env(env_id, "PPO")
     config = get_config() if config is None else config
     record = _record("pretrain", config, env_id=env_id, steps=steps, eval_every=eval_every,
                      seed=seed, device=device, prompt_style=prompt_style,

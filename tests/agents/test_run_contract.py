@@ -174,3 +174,12 @@ def test_a_run_refused_before_it_starts_leaves_no_record_behind(tmp_path, capsys
         assert "checkpoint" in err
     assert not new.exists()
     assert [p.name for p in kept.iterdir()] in ([], [".lock"])
+
+
+@pytest.mark.parametrize("agent", ["feature-sac", "ppo"])
+def test_a_pretraining_on_a_task_env_is_refused_before_anything_is_written(agent, tmp_path):
+    """feature-SAC and PPO pretrain on LampPretrain-v0 only (MWM's pretraining takes any env)."""
+    api = AGENTS[agent].api()
+    with pytest.raises(ValueError, match=f"pretrains on LampPretrain-v0 only, not '{TASK}'"):
+        api.pretrain(TASK, tmp_path / "pre", 20, api.get_config("tiny"))
+    assert not (tmp_path / "pre").exists()
