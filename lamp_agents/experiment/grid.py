@@ -126,7 +126,8 @@ def check_choices(kind: str, given: Iterable[Any], valid: Iterable[Any]) -> None
     valid = list(valid)
     unknown = [name for name in given if name not in valid]
     if unknown:
-        raise ValueError(f"unknown {kind} {unknown}; valid: {', '.join(map(str, valid))}")
+        names = ", ".join(map(repr, unknown))
+        raise ValueError(f"unknown {kind} {names}; valid: {', '.join(map(str, valid))}")
 
 
 def get_preset(name: str, **overrides: Any) -> ExperimentConfig:

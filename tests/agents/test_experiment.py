@@ -299,7 +299,7 @@ def test_ppo_refuses_the_p2e_arm_before_anything_runs(tmp_path, capsys):
 
 
 def test_grid_counts_each_run_once_and_names_the_valid_arms():
-    with pytest.raises(ValueError, match="valid: scratch, p2e, rnd, lamp, vlm"):
+    with pytest.raises(ValueError, match="unknown arm 'nope'; valid: scratch, p2e, rnd, lamp, vlm"):
         make_grid(["lamp", "nope"], [TASK], [0])
     # the Python API took these: -1 failed in a worker, 1.5 became seed 1
     for seed, shown in ((-1, "-1"), (1.5, "1.5"), (True, "True")):
