@@ -55,6 +55,6 @@ def test_the_readme_is_short_and_names_no_machine():
 
 
 def test_the_readmes_results_table_is_the_grasp_grids_summary():
-    summary = json.loads((ROOT / "docs/results/grasp_experiment/summary.json").read_text())
+    summary = json.loads((ROOT / "docs/results/grasp_experiment_10k/summary.json").read_text())
     arms = summary_table(summary).split("\n\n")[0]
     assert arms in (ROOT / "README.md").read_text()
