@@ -99,9 +99,8 @@ PRESETS: dict[str, ExperimentConfig] = {
         tasks=("LampReachTarget-v0", "LampPushButton-v0"), seeds=(0, 1, 2),
     ),
     # The paper's ablation task: 9 pretrainings, 9 finetunings and 3 scratch runs, sized for 2
-    # workers on 2 cores (its run and timings: docs/results/grasp_experiment.md). The pretraining
-    # budget is read off the pretraining curve (docs/results/pretraining_curve.md): the lamp
-    # arm's evaluation gains little after 10k steps.
+    # workers on 2 cores (its run and timings: docs/results/grasp_experiment.md); the pretraining
+    # budget is read off docs/results/pretraining_curve.md.
     "grasp": ExperimentConfig(
         name="grasp", pretrain_steps=10_000, finetune_steps=20_000, eval_every=5_000,
         tasks=("LampPickUpCup-v0",), seeds=(0, 1, 2),
