@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 import lamp_envs
 from lamp_envs.arguments import positive_int
+from lamp_envs.checks import check_choices
 
 
 def expert_episode(env: gym.Env, seed: int, until_success: bool = False) -> tuple[bool, int]:
@@ -118,9 +119,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--envs", nargs="+", default=list(lamp_envs.ENV_IDS), help="env ids (default: all)"
     )
     args = parser.parse_args(argv)
-    unknown = sorted(set(args.envs) - set(lamp_envs.ENV_IDS))
-    if unknown:
-        parser.error(f"unknown env ids {unknown}; valid: {list(lamp_envs.ENV_IDS)}")
+    try:
+        check_choices("env id", args.envs, lamp_envs.ENV_IDS)
+    except ValueError as error:
+        parser.error(str(error))
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         parser.error(f"--out {args.out} is a file: give a folder (made if missing)")
     try:

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lamp_envs.cameras import front_camera, video_camera, wrist_camera
-from lamp_envs.checks import check_int
+from lamp_envs.checks import check_choice, check_int
 from lamp_envs.robot import Panda
 from lamp_envs.room import Room
 from lamp_envs.sim import Simulator
@@ -48,10 +48,8 @@ class LampEnv(gym.Env):
         shadows: bool = False,
         **task_kwargs: Any,
     ):
-        if task not in TASKS:
-            raise ValueError(f"unknown task {task!r}; valid tasks: {sorted(TASKS)}")
-        if reward_type not in REWARD_TYPES:
-            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
+        check_choice("task", task, sorted(TASKS))
+        check_choice("reward_type", reward_type, REWARD_TYPES)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         check_int("image_size", image_size, 16, 512)

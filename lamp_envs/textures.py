@@ -10,6 +10,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from lamp_envs.checks import check_choice
+
 TEXTURE_KINDS: tuple[str, ...] = ("noise", "stripes", "checker", "tiles", "wood", "gradient")
 
 Rgb = np.ndarray  # float colour(s) in [0, 1], last axis of length 3
@@ -201,8 +203,7 @@ def procedural_texture(kind: str, seed: int, size: int = 128) -> np.ndarray:
     """A deterministic ``uint8 (size, size, 3)`` texture of `kind`; colours, scale and
     orientation vary with `seed`. Seeding does not use ``hash()``, so it is stable across
     processes."""
-    if kind not in _GENERATORS:
-        raise ValueError(f"unknown texture kind {kind!r}; expected one of {TEXTURE_KINDS}")
+    check_choice("texture kind", kind, TEXTURE_KINDS)
     seed, size = operator.index(seed), operator.index(size)
     if seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed}")

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from lamp_envs.arguments import checked, non_negative_int, positive_int
+from lamp_envs.checks import check_choice
 from lamp_envs.seeds import check_run_seed
 from lamp_rewards import PROMPT_STYLES
 
@@ -30,9 +31,10 @@ def run_seed(text: str) -> int:
 def prompt_style(text: str) -> int:
     """argparse type: one of the paper's prompt styles (1-6)."""
     value = non_negative_int(text)
-    if value not in PROMPT_STYLES:
-        styles = ", ".join(map(str, PROMPT_STYLES))
-        raise argparse.ArgumentTypeError(f"unknown prompt style {value}; valid styles: {styles}")
+    try:
+        check_choice("prompt style", value, PROMPT_STYLES)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
     return value
 
 

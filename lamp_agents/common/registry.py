@@ -24,6 +24,7 @@ from types import ModuleType
 from typing import Any
 
 from lamp_agents.common.settings import parse_assignments
+from lamp_envs.checks import check_choice
 
 
 @dataclass(frozen=True)
@@ -61,8 +62,7 @@ DEFAULT_AGENT = "feature-sac"
 
 
 def get_agent(name: str) -> Agent:
-    if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; valid: {', '.join(AGENTS)}")
+    check_choice("agent", name, AGENTS)
     return AGENTS[name]
 
 

@@ -34,6 +34,7 @@ import lamp_envs
 from lamp_agents.common.devices import check_device
 from lamp_agents.common.files import append_rows, read_rows, write_rows, write_text
 from lamp_agents.common.locks import LOCK_FILE, hold_logdir
+from lamp_envs.checks import check_choice
 from lamp_envs.seeds import check_run_seed
 from lamp_rewards import RewardModel, load_reward_model
 
@@ -76,8 +77,7 @@ def run_record(
     budget, the seed, the device, the package version, and the run's own ``settings`` (reward
     model, prompt style, instruction, pretraining logdir). A bad budget, seed or device (one this
     machine lacks) is refused here, before any logdir is made."""
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    check_choice("kind", kind, KINDS)
     for name, value in (("steps", steps), ("eval_every", eval_every)):
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -197,7 +197,7 @@ def check_task(env_id: str) -> None:
     """A ValueError unless ``env_id`` is one of the downstream tasks a run trains on."""
     if env_id not in lamp_envs.TASK_ENV_IDS:
         tasks = ", ".join(lamp_envs.TASK_ENV_IDS)
-        raise ValueError(f"{env_id!r} is not a lamp downstream task; choose from {tasks}")
+        raise ValueError(f"{env_id!r} is not a lamp downstream task; valid: {tasks}")
 
 
 def check_pretrain_env(env_id: str, agent: str) -> None:

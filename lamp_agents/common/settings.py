@@ -19,6 +19,8 @@ import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from lamp_envs.checks import check_choice
+
 _TRUE, _FALSE = {"1", "true", "yes", "on"}, {"0", "false", "no", "off"}
 # What a pretrained critic (PPO: value function) becomes at finetuning, the ``finetune_critic``
 # field of the agents that have one: "probe", the paper's linear probe (bodies frozen under fresh
@@ -29,10 +31,7 @@ FINETUNE_CRITICS = ("probe", "bodies", "fresh")
 
 def check_finetune_critic(finetune_critic: object) -> None:
     """A ValueError unless ``finetune_critic`` is one of :data:`FINETUNE_CRITICS`."""
-    if finetune_critic not in FINETUNE_CRITICS:
-        raise ValueError(
-            f"finetune_critic must be one of {FINETUNE_CRITICS}, got {finetune_critic!r}"
-        )
+    check_choice("finetune_critic", finetune_critic, FINETUNE_CRITICS)
 
 
 def _parse(text: str, kind: Any, name: str) -> Any:
@@ -106,8 +105,7 @@ def parse_assignments(config_cls: type, assignments: Sequence[str]) -> dict[str,
 def preset_config(agent: str, presets: Mapping[str, Any], preset: str, **overrides: Any) -> Any:
     """Preset ``preset`` of ``presets`` with fields replaced (every agent's ``get_config``); an
     unknown preset or field raises a ``ValueError`` that names the valid ones."""
-    if preset not in presets:
-        raise ValueError(f"unknown {agent} preset {preset!r}; choose from {sorted(presets)}")
+    check_choice(f"{agent} preset", preset, sorted(presets))
     base = presets[preset]
     names = [f.name for f in dataclasses.fields(base)]
     unknown = sorted(set(overrides) - set(names))

@@ -49,6 +49,7 @@ from lamp_agents.experiment.units import (
     train_run,
     worker_setup,
 )
+from lamp_envs.checks import check_choice
 from lamp_rewards import DEFAULT_PROMPT_STYLE, MODEL_LOADERS
 
 
@@ -78,8 +79,7 @@ def run_experiment(
     holds every run's networks; with Ray, ``cuda`` makes each unit ask for one GPU, which Ray
     assigns (so a cluster's driver needs none)."""
     config.check()
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    check_choice("backend", backend, BACKENDS)
     if address is not None and backend != "ray":
         raise ValueError(f"--address {address} is a Ray cluster's: add --backend ray")
     if backend == "ray" and is_cuda(device) and device != "cuda":

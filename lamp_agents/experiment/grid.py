@@ -30,6 +30,7 @@ from typing import Any
 
 import lamp_envs
 from lamp_agents.common.settings import check_count
+from lamp_envs.checks import check_choice, check_choices
 from lamp_envs.seeds import check_run_seed
 from lamp_rewards import DEFAULT_PROMPT_STYLE
 
@@ -121,17 +122,9 @@ PRESETS: dict[str, ExperimentConfig] = {
 }  # fmt: skip
 
 
-def check_choices(kind: str, given: Iterable[Any], valid: Iterable[Any]) -> None:
-    valid = list(valid)
-    unknown = [name for name in given if name not in valid]
-    if unknown:
-        names = ", ".join(map(repr, unknown))
-        raise ValueError(f"unknown {kind} {names}; valid: {', '.join(map(str, valid))}")
-
-
 def get_preset(name: str, **overrides: Any) -> ExperimentConfig:
     """The preset ``name`` with fields replaced (``None`` values ignored), checked."""
-    check_choices("preset", [name], PRESETS)
+    check_choice("preset", name, PRESETS)
     config = replace(PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
     config.check()
     return config

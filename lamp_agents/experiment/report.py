@@ -37,6 +37,7 @@ from lamp_agents.common.arguments import refuse
 from lamp_agents.experiment.plots import RUN_FILES
 from lamp_agents.experiment.stats import SUMMARY_FILE, arm_order, load_curves, summary_table
 from lamp_agents.experiment.storage import RUNS_DONE_FILE, read_rows, row_key
+from lamp_envs.checks import check_choice
 
 KINDS = ("summary", "runs", "diagnoses")
 DIRECTIVE = re.compile(r"( *)<!-- lamp-report (\S+)(?: (\w+))? -->")
@@ -230,8 +231,8 @@ def render(path: str | Path, only: str | None = None) -> str:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path} does not exist")
-    if only is not None and only not in KINDS:
-        raise ValueError(f"unknown kind {only!r}; choose from {', '.join(KINDS)}")
+    if only is not None:
+        check_choice("kind", only, KINDS)
     if path.is_file():
         if path.name == "diagnosis.json":
             return diagnoses_table(path)

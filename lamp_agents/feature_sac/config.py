@@ -19,6 +19,7 @@ from lamp_agents.common.settings import (
     check_positive,
     preset_config,
 )
+from lamp_envs.checks import check_choice
 
 NOVELTIES = ("p2e", "rnd")
 
@@ -143,8 +144,7 @@ class FeatureSACConfig(SideBySideEvaluation):
         if self.demo_episodes and self.reward_centering:
             raise ValueError("reward_centering is not built for demo_episodes (the "
                              "demonstrations' rewards would not be centred)")  # fmt: skip
-        if self.novelty not in NOVELTIES:
-            raise ValueError(f"novelty must be one of {NOVELTIES}, got {self.novelty!r}")
+        check_choice("novelty", self.novelty, NOVELTIES)
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.novelty_bonus < 0:

@@ -18,6 +18,7 @@ from lamp_agents.common.settings import (
     check_finite,
     preset_config,
 )
+from lamp_envs.checks import check_choice
 
 EXPLORATIONS = ("p2e", "rnd", "none")
 
@@ -152,12 +153,10 @@ class MWMConfig(SideBySideEvaluation):
             if getattr(self, dim) % getattr(self, heads):
                 raise ValueError(f"{dim} {getattr(self, dim)} is not a multiple of {heads} "
                                  f"{getattr(self, heads)}")  # fmt: skip
-        if self.exploration not in EXPLORATIONS:
-            raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {self.exploration!r}")
+        check_choice("exploration", self.exploration, EXPLORATIONS)
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {self.alpha}")
-        if self.actor_grad not in ("dynamics", "reinforce", "both"):
-            raise ValueError(f"actor_grad must be dynamics|reinforce|both, got {self.actor_grad}")
+        check_choice("actor_grad", self.actor_grad, ("dynamics", "reinforce", "both"))
         if self.imag_chunk and self.p2e_norm_momentum != 1.0:
             raise ValueError(
                 "p2e_norm_momentum must be the paper's 1.0 (a fixed scale) when imag_chunk is set:"
@@ -165,11 +164,7 @@ class MWMConfig(SideBySideEvaluation):
             )
         from lamp_rewards import MODEL_LOADERS
 
-        if self.encoder != "mae" and self.encoder not in MODEL_LOADERS:
-            raise ValueError(
-                f"encoder must be 'mae' or a reward model of {sorted(MODEL_LOADERS)}, "
-                f"got {self.encoder!r}"
-            )
+        check_choice("encoder", self.encoder, ["mae", *sorted(MODEL_LOADERS)])
         if self.rnd_image_key not in self.camera_keys:
             raise ValueError(f"rnd_image_key {self.rnd_image_key!r} is not in {self.camera_keys}")
         if self.image_size % self.mae_patch_size:

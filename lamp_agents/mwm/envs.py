@@ -17,6 +17,7 @@ from gymnasium import spaces
 
 import lamp_envs
 from lamp_agents.mwm.config import MWMConfig
+from lamp_envs.checks import check_choice
 from lamp_rewards import DEFAULT_PROMPT_STYLE, InstructionWrapper, RewardModel
 
 
@@ -30,8 +31,7 @@ def make_env(
 ) -> InstructionWrapper:
     """A lamp env at ``config``'s image size and episode length, instruction-conditioned (see
     :class:`InstructionWrapper`)."""
-    if env_id not in lamp_envs.ENV_IDS:
-        raise ValueError(f"unknown env {env_id!r}; lamp envs: {', '.join(lamp_envs.ENV_IDS)}")
+    check_choice("env", env_id, lamp_envs.ENV_IDS)
     kwargs: dict[str, Any] = {"image_size": config.image_size,
                               "max_episode_steps": config.max_episode_steps}  # fmt: skip
     if render:

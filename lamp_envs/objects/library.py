@@ -13,6 +13,7 @@ import pybullet
 import trimesh
 
 from lamp_envs.cache import cached_obj
+from lamp_envs.checks import check_choice, check_choices
 from lamp_envs.objects.instance import OBJECT_CLASSES, ObjectInstance, Vec
 from lamp_envs.objects.procedural import make_procedural_instance
 from lamp_envs.objects.shapenet import load_shapenet
@@ -24,10 +25,9 @@ class ObjectLibrary:
     def __init__(self, classes: Sequence[str] | None = None, instances_per_class: int = 6,
                  shapenet_dir: str | os.PathLike | None = None, seed: int = 0) -> None:
         names = OBJECT_CLASSES if classes is None else tuple(classes)
-        unknown = [c for c in names if c not in OBJECT_CLASSES]
-        if unknown or not names:
-            problem = f"unknown object classes {unknown}" if unknown else "no object classes"
-            raise ValueError(f"{problem}; valid: {', '.join(OBJECT_CLASSES)}")
+        if not names:
+            raise ValueError(f"no object classes; valid: {', '.join(OBJECT_CLASSES)}")
+        check_choices("object class", names, OBJECT_CLASSES)
         if instances_per_class < 1:
             raise ValueError(f"instances_per_class must be >= 1, got {instances_per_class}")
         # Procedural instances are built when first drawn: a scene shows 3 of the 66, so a
@@ -51,9 +51,7 @@ class ObjectLibrary:
         """Instances of one class, or of all classes in class order."""
         if class_name is None:
             return [inst for c in self.classes for inst in self.instances(c)]
-        if class_name not in self._by_class:
-            raise ValueError(f"unknown object class {class_name!r}; "
-                             f"this library has: {', '.join(self.classes)}")
+        check_choice("object class", class_name, self.classes)
         return [self._instance(class_name, i) for i in range(len(self._by_class[class_name]))]
 
     @property

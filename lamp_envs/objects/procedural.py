@@ -9,6 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
+from lamp_envs.checks import check_choice
 from lamp_envs.objects.instance import OBJECT_CLASSES, ObjectInstance, _finish
 from lamp_envs.objects.primitives import (
     _X,
@@ -251,8 +252,7 @@ _BUILDERS: dict[str, Callable[[np.random.Generator], Design]] = {
 
 def make_procedural_instance(class_name: str, index: int, seed: int = 0) -> ObjectInstance:
     """Build instance ``index`` of a class; the same (class, index, seed) gives the same object."""
-    if class_name not in _BUILDERS:
-        raise ValueError(f"unknown object class {class_name!r}; valid: {', '.join(OBJECT_CLASSES)}")
+    check_choice("object class", class_name, OBJECT_CLASSES)
     # crc32, unlike hash(), is stable across processes.
     rng = np.random.default_rng([seed, zlib.crc32(class_name.encode()), index])
     parts, grasp = _BUILDERS[class_name](rng)

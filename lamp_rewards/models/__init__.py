@@ -6,6 +6,7 @@ import importlib
 
 import torch
 
+from lamp_envs.checks import check_choice
 from lamp_rewards.models.base import RewardModel
 
 # name -> "module:function"; imported on demand, so unused models cost no import time.
@@ -30,8 +31,7 @@ def load_reward_model(
 
     ``kwargs`` go to the model's loader (e.g. ``bf16=False``).
     """
-    if name not in MODEL_LOADERS:
-        raise ValueError(f"unknown reward model {name!r}; valid: {sorted(MODEL_LOADERS)}")
+    check_choice("reward model", name, sorted(MODEL_LOADERS))
     module, function = MODEL_LOADERS[name].split(":")
     loader = getattr(importlib.import_module(module), function)
     return loader(checkpoint, device=device, **kwargs)

@@ -43,6 +43,7 @@ import torch
 import torch.nn.functional as F
 from transformers import PreTrainedTokenizerBase, XCLIPModel
 
+from lamp_envs.checks import check_choice
 from lamp_rewards.models.base import (
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -79,7 +80,8 @@ def frame_indices(i: int, n: int = 8, sampling: Sampling = "paper") -> list[int]
         return [k * i // n for k in range(1, n + 1)]
     if sampling == "reference":
         return [-(-k * i // (n - 1)) for k in range(n)]
-    raise ValueError(f"unknown sampling {sampling!r}; valid: {SAMPLINGS}")
+    check_choice("sampling", sampling, SAMPLINGS)
+    raise AssertionError(f"{sampling!r} is in SAMPLINGS but has no rule")
 
 
 class VideoTextBackbone(ABC):
@@ -166,8 +168,7 @@ class VideoRewardModel(RewardModel):
         clip_batch_size: int = 8,
     ):
         super().__init__(device, bf16)
-        if sampling not in SAMPLINGS:
-            raise ValueError(f"unknown sampling {sampling!r}; valid: {SAMPLINGS}")
+        check_choice("sampling", sampling, SAMPLINGS)
         self.backbone = backbone
         self.sampling = sampling
         self.clip_batch_size = clip_batch_size

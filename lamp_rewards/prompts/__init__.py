@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lamp_envs.checks import check_choice
+
 NOUN_SLOT = "[NOUN]"
 
 # The paper's templates, worded as in its "Language Prompting" ablation. In styles 2-5 "and" means
@@ -145,9 +147,7 @@ def _object_list(objects: Sequence[str]) -> list[str]:
 
 
 def _check_style(style: int) -> None:
-    if isinstance(style, bool) or style not in PROMPT_STYLES:
-        valid = ", ".join(str(s) for s in PROMPT_STYLES)
-        raise ValueError(f"unknown prompt style {style!r}; valid styles: {valid}")
+    check_choice("prompt style", style, PROMPT_STYLES)
 
 
 def sample_instruction(style: int, objects: Sequence[str], rng: np.random.Generator) -> str:

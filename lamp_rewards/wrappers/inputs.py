@@ -15,6 +15,7 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv
 
 import lamp_envs
+from lamp_envs.checks import check_choice
 from lamp_rewards.models.base import RewardModel
 
 REWARD_MODES = ("replace", "add")
@@ -30,8 +31,7 @@ Prompts = Sequence[str] | str | PathLike | None
 
 def check_reward_mode(reward_mode: str) -> None:
     """``"replace"`` (the reward is the term alone) or ``"add"`` (the env's reward plus it)."""
-    if reward_mode not in REWARD_MODES:
-        raise ValueError(f"reward_mode must be one of {REWARD_MODES}, got {reward_mode!r}")
+    check_choice("reward_mode", reward_mode, REWARD_MODES)
 
 
 def check_finite(values: torch.Tensor | np.ndarray, what: str) -> None:

@@ -165,7 +165,7 @@ def test_bad_settings_are_refused_clearly(tmp_path):
         get_config("tiny", no_such_field=1)
     with pytest.raises(ValueError, match="not a lamp downstream task"):
         train.train_from_scratch("LampPretrain-v0", tmp_path, 10, TINY)
-    with pytest.raises(ValueError, match="novelty must be one of"):
+    with pytest.raises(ValueError, match="unknown novelty 'icm'; valid: "):
         get_config("tiny", novelty="icm")
     for field, value, message in [
         ("batch_size", 0, "batch_size must be a positive integer"),  # SB3 failed at update 1
@@ -273,7 +273,7 @@ def test_a_bad_prompt_style_is_refused_before_the_logdir_is_made(tmp_path, capsy
         main(["pretrain", "--preset", "tiny", "--prompt-style", "9", "--logdir", f"{tmp_path}/p"])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert "--prompt-style: unknown prompt style 9; valid styles: 1, 2, 3, 4, 5, 6" in err
+    assert "--prompt-style: unknown prompt style 9; valid: 1, 2, 3, 4, 5, 6" in err
     assert "--agent mwm" not in err and not (tmp_path / "p").exists()
 
 

@@ -94,7 +94,7 @@ def test_a_feature_agents_checkpoint_round_trips_without_an_mae(tmp_path):
 
 
 def test_an_unknown_encoder_is_refused():
-    with pytest.raises(ValueError, match="encoder must be"):
+    with pytest.raises(ValueError, match="unknown encoder 'resnet'; valid: mae, builtin"):
         get_config("tiny", encoder="resnet")
 
 

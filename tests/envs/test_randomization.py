@@ -49,7 +49,7 @@ def test_kinds_give_distinct_non_constant_images():
 
 
 def test_unknown_kind_and_bad_seed_raise():
-    with pytest.raises(ValueError, match="expected one of.*wood"):
+    with pytest.raises(ValueError, match="unknown texture kind 'marble'; valid: .*wood"):
         procedural_texture("marble", 0)
     with pytest.raises(ValueError, match="seed"):
         procedural_texture("wood", -1)

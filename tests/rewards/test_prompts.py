@@ -211,7 +211,7 @@ def test_seeded_sampling_is_deterministic(style):
 
 @pytest.mark.parametrize("style", [0, 7, -1, True, None, "2"])
 def test_unknown_style(style):
-    with pytest.raises(ValueError, match="valid styles: 1, 2, 3, 4, 5, 6"):
+    with pytest.raises(ValueError, match="unknown prompt style .*; valid: 1, 2, 3, 4, 5, 6"):
         P.sample_instruction(style, SCENE, np.random.default_rng(0))
 
 
@@ -295,7 +295,7 @@ def test_sampler_user_prompts(tmp_path):
 def test_sampler_validates_at_construction(tmp_path):
     with pytest.raises(ValueError, match="style"):
         P.PromptSampler(style=None)
-    with pytest.raises(ValueError, match="valid styles"):
+    with pytest.raises(ValueError, match="unknown prompt style 9; valid: 1, 2"):
         P.PromptSampler(style=9)
     with pytest.raises(ValueError, match="empty"):
         P.PromptSampler(prompts=[])
