@@ -102,7 +102,7 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
     def handler(args: argparse.Namespace) -> int:
         from lamp_agents.common import commands
 
-        chosen, args.agent = args.agent, args.agent or DEFAULT_AGENT
+        chosen, args.agent = args.agent, args.agent or _default_agent(name, args)
         try:
             check_run_logdir(args.logdir, args.agent)
             if name == "finetune":
@@ -114,6 +114,14 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
             refuse(parser, str(error))
 
     return handler
+
+
+def _default_agent(name: str, args: argparse.Namespace) -> str:
+    """The agent a command without ``--agent`` runs: a finetuning's is its pretraining's
+    (``config.json`` names it), any other command's :data:`DEFAULT_AGENT`."""
+    if name == "finetune" and logdir_kind(args.checkpoint) in AGENTS:
+        return logdir_kind(args.checkpoint)
+    return DEFAULT_AGENT
 
 
 def _check_instruction(args: argparse.Namespace) -> None:
@@ -179,7 +187,7 @@ def _run_arguments(parser: argparse.ArgumentParser, steps: int, finetune: bool =
 
     parser.add_argument(
         "--agent", choices=list(AGENTS),
-        help=f"the agent (default: {DEFAULT_AGENT}): "
+        help=f"the agent (default: {DEFAULT_AGENT}; a finetuning's, its pretraining's): "
         + "; ".join(f"{a.name}, {a.summary}" for a in AGENTS.values()),
     )  # fmt: skip
     hidden = argparse.SUPPRESS
@@ -399,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fin.add_argument(
         "--checkpoint", required=True,
-        help="the pretraining's logdir (lamp pretrain --logdir, the same --agent)",
+        help="the pretraining's logdir (lamp pretrain --logdir); its agent is this run's",
     )
     fin.add_argument("--env", required=True, help="a downstream lamp env id")
     fin.add_argument("--instruction", help="condition on this (default: the task's first)")

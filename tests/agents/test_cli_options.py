@@ -128,13 +128,30 @@ def test_a_checkpoint_of_the_wrong_kind_is_refused_with_the_way_out(tmp_path, ca
     (pre / "config.json").write_text(json.dumps(saved))
     (pre / "checkpoint.pt").write_text("")
     argv = ["finetune", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "ft")]
-    err = refused([*argv, "--checkpoint", str(pre)], capsys)
+    err = refused([*argv, "--agent", "feature-sac", "--checkpoint", str(pre)], capsys)
     assert "is a mwm run, not a feature-sac pretraining (finetune it with --agent mwm)" in err
     err = refused([*argv, "--agent", "mwm", "--checkpoint", str(pre / "checkpoint.pt")], capsys)
     assert f"not the file {pre / 'checkpoint.pt'}: give {pre}" in err
     (tmp_path / "loose.pt").write_text("")  # in no run's folder: nothing to suggest
     err = refused([*argv, "--agent", "mwm", "--checkpoint", str(tmp_path / "loose.pt")], capsys)
     assert err.rstrip().endswith(f"not the file {tmp_path / 'loose.pt'}")
+
+
+def test_a_finetuning_without_agent_runs_its_pretrainings_agent(tmp_path, monkeypatch) -> None:
+    pre = tmp_path / "pre"
+    pre.mkdir()
+    (pre / "config.json").write_text(json.dumps({"agent": "mwm", "kind": "pretrain"}))
+    agents = []
+
+    def finetune(args):
+        agents.append(args.agent)
+        return 0
+
+    monkeypatch.setattr(commands, "finetune", finetune)
+    argv = ["finetune", "--env", "LampReachTarget-v0", "--logdir", str(tmp_path / "ft")]
+    assert main([*argv, "--checkpoint", str(pre)]) == 0
+    assert main([*argv, "--checkpoint", str(tmp_path / "missing")]) == 0
+    assert agents == ["mwm", "feature-sac"]  # a folder that names no agent: the default's
 
 
 def test_version_names_the_installed_package(capsys) -> None:
