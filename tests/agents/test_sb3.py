@@ -54,6 +54,10 @@ def pretrained(model, tmp_path_factory):
     return path, agent
 
 
+# A finetune_critic that is not one of the three, refused by name.
+UNKNOWN_LINEAR = "unknown finetune_critic 'linear'; valid: probe, bodies, fresh"
+
+
 # --- the language wrapper -----------------------------------------------------------------
 
 
@@ -261,10 +265,10 @@ def test_the_older_probe_critic_keyword_still_probes(pretrained, model):
     with pytest.warns(DeprecationWarning, match="probe_critic is now finetune_critic"):
         loaded = load_for_finetuning(path, venv, probe_critic=True, **TINY_PPO)
     assert not any(p.requires_grad for p in loaded.policy.mlp_extractor.value_net.parameters())
-    with pytest.raises(ValueError, match="unknown finetune_critic 'linear'; valid: probe, bodies, fresh"):
+    with pytest.raises(ValueError, match=UNKNOWN_LINEAR):
         load_for_finetuning(path, venv, "linear", **TINY_PPO)
     assert ppo.get_config().finetune_critic == "probe"  # the ppo agent's: the paper's probe
-    with pytest.raises(ValueError, match="unknown finetune_critic 'linear'; valid: probe, bodies, fresh"):
+    with pytest.raises(ValueError, match=UNKNOWN_LINEAR):
         ppo.get_config(finetune_critic="linear")
 
 
