@@ -119,9 +119,8 @@ def _agent_command(name: str, parser: argparse.ArgumentParser) -> Callable[[Any]
 def _default_agent(name: str, args: argparse.Namespace) -> str:
     """The agent a command without ``--agent`` runs: a finetuning's is its pretraining's
     (``config.json`` names it), any other command's :data:`DEFAULT_AGENT`."""
-    if name == "finetune" and logdir_kind(args.checkpoint) in AGENTS:
-        return logdir_kind(args.checkpoint)
-    return DEFAULT_AGENT
+    pretrained = logdir_kind(args.checkpoint) if name == "finetune" else None
+    return pretrained if pretrained in AGENTS else DEFAULT_AGENT
 
 
 def _check_instruction(args: argparse.Namespace) -> None:
